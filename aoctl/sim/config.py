@@ -1,0 +1,151 @@
+"""Typed, validated parameters of the simulated AO system, atmosphere and target.
+
+Each model is data only (pydantic v2, unknown keys forbidden). The plan schema composes
+them; the simulator builds its parts from them. Units are in the field names.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+ARCSEC = math.pi / 180.0 / 3600.0
+R0_WAVELENGTH_NM = 500.0
+
+
+class Strict(BaseModel):
+    """Base: unknown keys are errors, values are validated on assignment."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+def seeing_to_r0(seeing_arcsec: float, wavelength_nm: float = R0_WAVELENGTH_NM) -> float:
+    """Fried parameter r0 [m] at ``wavelength_nm`` from seeing FWHM: eps = 0.98 lambda / r0."""
+    return 0.98 * wavelength_nm * 1e-9 / (seeing_arcsec * ARCSEC)
+
+
+def r0_to_seeing(r0_m: float, wavelength_nm: float = R0_WAVELENGTH_NM) -> float:
+    """Seeing FWHM [arcsec] for a Fried parameter r0 [m] at ``wavelength_nm``."""
+    return 0.98 * wavelength_nm * 1e-9 / r0_m / ARCSEC
+
+
+class WFSConfig(Strict):
+    """Pyramid wavefront sensor. ``linear``: signal = gradient averaged over each pupil pixel."""
+
+    model: Literal["linear"] = "linear"
+    band: str = "H"
+    wavelength_nm: float = Field(1630.0, gt=0)
+    bandwidth_nm: float = Field(290.0, gt=0)
+    pixels_across: int = Field(40, ge=4, le=200)
+    modulation_lod: float = Field(5.0, gt=0, description="modulation radius in lambda/D")
+    throughput: float = Field(0.1, gt=0, le=1, description="telescope+AO+WFS+QE")
+    read_noise_e: float = Field(0.5, ge=0)
+    excess_noise_factor: float = Field(1.0, ge=1.0)
+    noise: bool = True
+    aliasing: bool = Field(True, description="False: an ideal modal sensor that sees the DM space only")
+
+
+class DMConfig(Strict):
+    """Deformable mirror: square grid of actuators, Gaussian influence functions."""
+
+    actuators_across: int = Field(21, ge=3, le=101)
+    coupling: float = Field(0.15, gt=0.0, lt=0.6, description="influence at the nearest actuator")
+    stroke_nm: float | None = Field(None, gt=0, description="clip actuator commands at +-stroke")
+    illuminated_margin: float = Field(
+        0.5, ge=0, le=1.5, description="actuators within R + margin*pitch are controlled"
+    )
+
+
+class SystemConfig(Strict):
+    """The telescope, WFS, DM and loop timing (the reference is Keck II + PyWFS)."""
+
+    name: str = "keck_pywfs"
+    diameter_m: float = Field(10.0, gt=0)
+    obscuration: float = Field(0.24, ge=0, lt=0.9, description="central obscuration ratio")
+    pupil: Literal["circular", "keck_segmented"] = "circular"
+    frame_rate_hz: float = Field(1000.0, gt=0)
+    delay_frames: float = Field(
+        1.7, ge=0.5, le=10.0,
+        description="total loop delay in frames, counted from the middle of the WFS exposure",
+    )
+    screen_oversampling: int = Field(
+        1, ge=1, le=4, description="phase points per WFS pixel (1 = 0.25 m at Keck)"
+    )
+    fitting_sample_every: int = Field(
+        50, ge=1, description="frames between exact whole-pupil fitting-error evaluations"
+    )
+    block_frames: int = Field(1000, ge=64, le=20000, description="frames simulated per block")
+    wfs: WFSConfig = WFSConfig()
+    dm: DMConfig = DMConfig()
+
+    @property
+    def max_modes(self) -> int:
+        """Upper bound on controlled modes: illuminated actuators minus piston (fixed later)."""
+        return self.dm.actuators_across**2 - 1
+
+
+class Layer(Strict):
+    """One frozen-flow von Karman layer."""
+
+    altitude_m: float = Field(0.0, ge=0, le=30000)
+    cn2_fraction: float = Field(..., gt=0, le=1)
+    wind_speed_ms: float = Field(..., ge=0, le=200)
+    wind_direction_deg: float = Field(0.0, ge=-360, le=360, description="direction the layer moves towards")
+
+
+class AtmosphereConfig(Strict):
+    """Turbulence: r0 (at 500 nm, zenith) or seeing, L0, zenith angle and layers.
+
+    ``seeing_log`` is a DIMM-like series [[t_s, arcsec], ...] interpolated linearly in time;
+    ``wind_speed_log`` [[t_s, factor], ...] scales every layer's speed.
+    """
+
+    profile: str = "custom"
+    r0_m: float | None = Field(None, gt=0, le=10, description="Fried parameter at 500 nm, zenith")
+    seeing_arcsec: float | None = Field(None, gt=0, le=10)
+    L0_m: float = Field(30.0, gt=0, le=1e5, description="von Karman outer scale")
+    zenith_deg: float = Field(0.0, ge=0, lt=80)
+    layers: list[Layer] = Field(..., min_length=1, max_length=50)
+    seeing_log: list[tuple[float, float]] | None = None
+    wind_speed_log: list[tuple[float, float]] | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> AtmosphereConfig:
+        if self.r0_m is None and self.seeing_arcsec is None:
+            raise ValueError("give r0_m (at 500 nm) or seeing_arcsec")
+        if self.r0_m is not None and self.seeing_arcsec is not None:
+            raise ValueError("give only one of r0_m and seeing_arcsec, not both")
+        total = sum(layer.cn2_fraction for layer in self.layers)
+        if abs(total - 1.0) > 0.02:
+            raise ValueError(f"layer cn2_fraction values must sum to 1 (got {total:.4f})")
+        for name in ("seeing_log", "wind_speed_log"):
+            log = getattr(self, name)
+            if log is None:
+                continue
+            if not log:
+                raise ValueError(f"{name} must not be empty")
+            times = [t for t, _ in log]
+            if any(not math.isfinite(t) or t < 0 for t in times):
+                raise ValueError(f"{name} times must be finite and >= 0")
+            if any(b <= a for a, b in zip(times, times[1:], strict=False)):
+                raise ValueError(f"{name} times must increase strictly")
+            if any(not math.isfinite(v) or v <= 0 for _, v in log):
+                raise ValueError(f"{name} values must be finite and > 0")
+        return self
+
+    def r0_zenith_500nm(self) -> float:
+        """Fried parameter at 500 nm towards the zenith [m]."""
+        return self.r0_m if self.r0_m is not None else seeing_to_r0(self.seeing_arcsec)
+
+    def r0_los_500nm(self) -> float:
+        """Fried parameter along the line of sight: r0 (cos z)^(3/5)."""
+        return self.r0_zenith_500nm() * math.cos(math.radians(self.zenith_deg)) ** 0.6
+
+
+class TargetConfig(Strict):
+    """The guide star (also the science target: on-axis single conjugate AO)."""
+
+    name: str = "star"
+    h_mag: float = Field(..., ge=-2, le=20)
