@@ -44,17 +44,19 @@ class WFSConfig(Strict):
     read_noise_e: float = Field(0.5, ge=0)
     excess_noise_factor: float = Field(1.0, ge=1.0)
     noise: bool = True
-    aliasing: bool = Field(True, description="False: an ideal modal sensor that sees the DM space only")
+    aliasing: bool = Field(
+        True, description="False: an ideal modal sensor that sees the DM space only"
+    )
 
 
 class DMConfig(Strict):
     """Deformable mirror: square grid of actuators, Gaussian influence functions."""
 
     actuators_across: int = Field(21, ge=3, le=101)
-    coupling: float = Field(0.15, gt=0.0, lt=0.6, description="influence at the nearest actuator")
+    coupling: float = Field(0.3, gt=0.0, lt=0.6, description="influence at the nearest actuator")
     stroke_nm: float | None = Field(None, gt=0, description="clip actuator commands at +-stroke")
     illuminated_margin: float = Field(
-        0.5, ge=0, le=1.5, description="actuators within R + margin*pitch are controlled"
+        1.0, ge=0, le=1.5, description="actuators within R + margin*pitch are controlled"
     )
 
 
@@ -92,7 +94,9 @@ class Layer(Strict):
     altitude_m: float = Field(0.0, ge=0, le=30000)
     cn2_fraction: float = Field(..., gt=0, le=1)
     wind_speed_ms: float = Field(..., ge=0, le=200)
-    wind_direction_deg: float = Field(0.0, ge=-360, le=360, description="direction the layer moves towards")
+    wind_direction_deg: float = Field(
+        0.0, ge=-360, le=360, description="direction the layer moves towards"
+    )
 
 
 class AtmosphereConfig(Strict):

@@ -1,0 +1,103 @@
+"""Per-segment RMS statistics and the paper's Table 1 ratios (reference over segment).
+
+Each compared pair is a segment and its reference (``compare_to``, by default the segment
+before). Ratios are reference / segment, so with the paper's integrator-then-predictor
+schedule they read integrator over predictor: > 1 means the later segment is better.
+Statistics use the non-dropped, finite frames of each segment.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from aoctl.record.read import list_datasets, read_dataset
+
+WFS_SERIES = "wfs_rms_nm"
+TRUE_SERIES = "true_rms_pupil_nm"
+
+
+def segment_stats(values: np.ndarray, mask: np.ndarray) -> dict[str, float | int]:
+    """Median, sample std, mean and count of the finite ``values[mask]`` (NaN when empty)."""
+    v = np.asarray(values, np.float64)[np.asarray(mask, bool)]
+    v = v[np.isfinite(v)]
+    n = int(v.size)
+    return {
+        "median": float(np.median(v)) if n else math.nan,
+        "std": float(np.std(v, ddof=1)) if n > 1 else math.nan,
+        "mean": float(np.mean(v)) if n else math.nan,
+        "frames": n,
+    }
+
+
+def ratio(reference: float, segment: float) -> float | None:
+    """``reference / segment``, or ``None`` when either is missing or the segment is 0."""
+    if not (math.isfinite(reference) and math.isfinite(segment)) or segment == 0:
+        return None
+    return reference / segment
+
+
+def ratio_rows(h5_path: str | Path) -> list[dict[str, Any]]:
+    """One row per compared segment pair of every dataset in ``telemetry.h5``.
+
+    Keys: ``dataset``, ``segment`` / ``reference`` (labels), ``segment_index`` /
+    ``reference_index``, ``controller`` / ``reference_controller``, ``median_ratio``,
+    ``std_ratio``, ``contrast_ratio_3lod`` (None: no science camera yet), ``frames``
+    (frames used, both segments), ``frames_ref`` / ``frames_seg``, ``median_ref_nm``,
+    ``median_seg_nm``, ``std_ref_nm``, ``std_seg_nm``, the same for the true residual
+    over the pupil prefixed ``true_``, ``settings`` (``{"reference": .., "segment": ..}``)
+    and ``status`` (the dataset's).
+    """
+    rows = []
+    for name in list_datasets(h5_path):
+        data = read_dataset(h5_path, name, maps=False)
+        segments = data["segments"]
+        for seg in segments:
+            if seg["compare_to"] is not None:
+                rows.append(_pair_row(data, segments[seg["compare_to"]], seg))
+    return rows
+
+
+#: The name ``docs/contracts.md`` uses for :func:`ratio_rows`.
+dataset_table = ratio_rows
+
+
+def _pair_row(data: dict[str, Any], ref: dict[str, Any], seg: dict[str, Any]) -> dict[str, Any]:
+    kept = ~data["dropped"]
+    ref_mask = kept & (data["segment"] == ref["index"])
+    seg_mask = kept & (data["segment"] == seg["index"])
+    row: dict[str, Any] = {
+        "dataset": data["name"],
+        "reference": ref["label"],
+        "segment": seg["label"],
+        "reference_index": ref["index"],
+        "segment_index": seg["index"],
+        "reference_controller": ref["controller"],
+        "controller": seg["controller"],
+    }
+    for prefix, series in (("", WFS_SERIES), ("true_", TRUE_SERIES)):
+        a = segment_stats(data["series"][series], ref_mask)
+        b = segment_stats(data["series"][series], seg_mask)
+        row |= {
+            f"{prefix}median_ratio": ratio(a["median"], b["median"]),
+            f"{prefix}std_ratio": ratio(a["std"], b["std"]),
+            f"{prefix}median_ref_nm": _finite(a["median"]),
+            f"{prefix}median_seg_nm": _finite(b["median"]),
+            f"{prefix}std_ref_nm": _finite(a["std"]),
+            f"{prefix}std_seg_nm": _finite(b["std"]),
+            f"{prefix}frames_ref": a["frames"],
+            f"{prefix}frames_seg": b["frames"],
+        }
+        if not prefix:
+            row["contrast_ratio_3lod"] = None
+            row["frames"] = a["frames"] + b["frames"]
+    row["settings"] = {"reference": ref["settings"], "segment": seg["settings"]}
+    row["status"] = data["status"]
+    return row
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None

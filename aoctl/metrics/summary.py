@@ -1,0 +1,162 @@
+"""A run's ``summary.json`` / ``summary.md`` and the ratio table printed at the end of a run.
+
+The JSON keys ``plan``, ``status``, ``seed``, ``datasets`` and, per entry, ``name``,
+``median_ratio``, ``std_ratio``, ``contrast_ratio_3lod``, ``frames``, ``settings`` are the
+contract of ``docs/contracts.md``; entries carry more keys (see ``ratio_rows``).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+from rich.text import Text
+
+from aoctl.metrics.table1 import TABLE1_SETTINGS, table1_settings
+from aoctl.record.status import check_status
+
+CONTRACT_KEYS = ("plan", "status", "seed", "datasets")
+DASH = "—"
+
+
+def build_summary(
+    plan_name: str, status: str, seed: int, rows: Sequence[Mapping[str, Any]],
+    extra: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The summary dict: one ``datasets`` entry per compared pair of ``ratio_rows``."""
+    check_status(status)
+    clash = set(extra or {}) & set(CONTRACT_KEYS)
+    if clash:
+        raise ValueError(f"extra must not redefine the summary keys {sorted(clash)}")
+    entries = []
+    for row in rows:
+        rest = {k: v for k, v in row.items() if k != "dataset"}
+        entries.append({
+            "name": row["dataset"],
+            "median_ratio": row["median_ratio"],
+            "std_ratio": row["std_ratio"],
+            "contrast_ratio_3lod": row.get("contrast_ratio_3lod"),
+            "frames": row["frames"],
+            "settings": row["settings"],
+            **rest,
+        })
+    summary = {"plan": plan_name, "status": status, "seed": int(seed), "datasets": entries,
+               **dict(extra or {})}
+    return jsonable(summary)
+
+
+def jsonable(obj: Any) -> Any:
+    """``obj`` with numpy scalars made plain and non-finite floats made ``None``."""
+    if isinstance(obj, Mapping):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [jsonable(v) for v in obj]
+    if hasattr(obj, "item") and callable(obj.item) and getattr(obj, "ndim", 1) == 0:
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_summary(run_dir: str | Path, summary: Mapping[str, Any]) -> tuple[Path, Path]:
+    """Write ``summary.json`` and ``summary.md`` into ``run_dir``; return both paths."""
+    run_dir = Path(run_dir)
+    json_path, md_path = run_dir / "summary.json", run_dir / "summary.md"
+    text = json.dumps(jsonable(summary), indent=2, default=str, allow_nan=False)
+    json_path.write_text(text + "\n")
+    md_path.write_text(render_markdown(summary))
+    return json_path, md_path
+
+
+def pair_name(entry: Mapping[str, Any], datasets: Sequence[Mapping[str, Any]]) -> str:
+    """The dataset name, with ``(reference -> segment)`` when the dataset has several pairs."""
+    count = Counter(e["name"] for e in datasets)[entry["name"]]
+    if count > 1:
+        return f"{entry['name']} ({entry.get('reference')} -> {entry.get('segment')})"
+    return str(entry["name"])
+
+
+def fmt(value: Any, digits: int = 2) -> str:
+    """A table cell: ``—`` for missing values, ``digits`` decimals for floats."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return DASH
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def render_markdown(summary: Mapping[str, Any]) -> str:
+    """``summary.md``: the paper's Table 1 shape, then per-segment statistics in nm."""
+    datasets = summary["datasets"]
+    lines = [
+        f"# Run summary: {summary['plan']}", "",
+        f"Status: **{summary['status']}**, seed {summary['seed']}.", "",
+        "Ratios are reference over segment (integrator over predictor in the paper's "
+        "Table 1; > 1 means the later segment is better), from the WFS-measured residual "
+        "RMS over the non-dropped frames of each segment.", "",
+    ]
+    head = ["Dataset", "Median_int/Median_pred", "Std_int/Std_pred",
+            "Contrast_int/Contrast_pred", *TABLE1_SETTINGS]
+    body = []
+    for e in datasets:
+        settings = table1_settings(e.get("settings") or {})
+        body.append([pair_name(e, datasets), fmt(e["median_ratio"]), fmt(e["std_ratio"]),
+                     fmt(e["contrast_ratio_3lod"]), *(fmt(settings[c], 3) for c in settings)])
+    lines += _md_table(head, body)
+    lines += ["", "## Per-segment statistics (nm)", ""]
+    head = ["Dataset", "Reference", "Segment", "Median ref", "Median seg", "Std ref", "Std seg",
+            "Frames ref", "Frames seg", "True median ref", "True median seg",
+            "True std ref", "True std seg"]
+    body = [
+        [pair_name(e, datasets), f"{e.get('reference')} ({e.get('reference_controller')})",
+         f"{e.get('segment')} ({e.get('controller')})",
+         *(fmt(e.get(k), 1) for k in ("median_ref_nm", "median_seg_nm", "std_ref_nm",
+                                       "std_seg_nm", "frames_ref", "frames_seg",
+                                       "true_median_ref_nm", "true_median_seg_nm",
+                                       "true_std_ref_nm", "true_std_seg_nm"))]
+        for e in datasets
+    ]
+    lines += _md_table(head, body)
+    lines += ["", "WFS: residual RMS as the WFS measures it (controlled modes). True: residual "
+              "RMS over the whole pupil, including fitting error, where sampled."]
+    return "\n".join(lines) + "\n"
+
+
+def render_table(summary: Mapping[str, Any], width: int = 120) -> str:
+    """The ratio table as plain text for the terminal."""
+    datasets = summary["datasets"]
+    table = Table(title=Text(f"{summary['plan']}: {summary['status']} (seed {summary['seed']})"))
+    for column in ("Dataset", "Median ratio", "Std ratio", "Contrast 3 l/D",
+                   "Median ref/seg [nm]", "Std ref/seg [nm]", "Frames"):
+        table.add_column(Text(column), justify="left" if column == "Dataset" else "right")
+    for e in datasets:
+        table.add_row(
+            Text(pair_name(e, datasets)), fmt(e["median_ratio"]), fmt(e["std_ratio"]),
+            fmt(e["contrast_ratio_3lod"]),
+            f"{fmt(e.get('median_ref_nm'), 1)} / {fmt(e.get('median_seg_nm'), 1)}",
+            f"{fmt(e.get('std_ref_nm'), 1)} / {fmt(e.get('std_seg_nm'), 1)}",
+            fmt(e["frames"]),
+        )
+    if not datasets:
+        table.caption = "no compared segments"
+    return render_rich(table, width)
+
+
+def render_rich(renderable: Any, width: int = 120) -> str:
+    """Plain text (no colour codes) of a rich renderable."""
+    buffer = io.StringIO()
+    Console(file=buffer, width=width, color_system=None, force_terminal=False).print(renderable)
+    return buffer.getvalue()
+
+
+def _md_table(head: Sequence[str], body: Sequence[Sequence[str]]) -> list[str]:
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(row) + " |" for row in body]
+    return lines

@@ -1,0 +1,257 @@
+"""Multi-layer frozen flow, streamed as the linear functionals the loop needs.
+
+The open-loop turbulence does not depend on the control and the sensor is linear, so the
+loop never needs the full phase every frame: only a fixed set of linear functionals of it
+(the WFS-measured modal coefficients, with aliasing, and the true DM-space coefficients).
+For each layer those functionals are evaluated on its extruded screen at whole-column
+shifts in one matrix product per block, and brought to every frame by band-limited
+(Lanczos, 8 lobes) interpolation along the wind. Since the screen is a sampled random
+field, interpolating the functionals is the same as shifting the screen by a fraction of a
+pixel with a windowed sinc: no smearing, unlike bilinear shifts.
+
+The layer frame has its x axis along the wind; the pupil's phase points are mapped into it
+once by a separable Lanczos-3 interpolation (exact for winds along the grid axes).
+Seeing changes scale the phase as (r0_ref / r0(t))^(5/6) frame by frame, continuously.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.lib.stride_tricks import as_strided
+from scipy import sparse
+
+from .config import R0_WAVELENGTH_NM, AtmosphereConfig, seeing_to_r0
+from .screens import InfiniteScreen
+from .turbulence import RAD500_TO_NM
+
+TIME_TAPS = 8  # Lanczos half-width for the interpolation along the wind (columns)
+SPACE_TAPS = 3  # Lanczos half-width for mapping pupil points into the layer frame
+
+
+def lanczos(x: np.ndarray, a: int) -> np.ndarray:
+    """Lanczos kernel sinc(x) sinc(x/a) on |x| < a."""
+    x = np.asarray(x, dtype=float)
+    out = np.sinc(x) * np.sinc(x / a)
+    out[np.abs(x) >= a] = 0.0
+    return out
+
+
+def interpolation_matrix(u: np.ndarray, j0: int, n_j: int, a: int = TIME_TAPS) -> np.ndarray:
+    """(n_j, len(u)) weights that take samples at integers j0..j0+n_j-1 to positions ``u``."""
+    base = np.floor(u).astype(np.int64)
+    k = np.arange(-a + 1, a + 1)
+    jj = base[None, :] + k[:, None]  # (2a, T)
+    w = lanczos(u[None, :] - jj, a)
+    w /= w.sum(axis=0, keepdims=True)
+    H = np.zeros((n_j, u.size), dtype=np.float32)
+    cols = np.broadcast_to(np.arange(u.size), jj.shape)
+    H[jj - j0, cols] = w
+    return H
+
+
+class LayerStream:
+    """One frozen-flow layer: its endless screen and its functionals in the layer frame."""
+
+    def __init__(
+        self, points: np.ndarray, pitch: float, functionals: np.ndarray, r0: float, L0: float,
+        speed: float, direction_deg: float, rng: np.random.Generator,
+    ) -> None:
+        th = math.radians(direction_deg)
+        wind = np.array([math.cos(th), math.sin(th)])
+        perp = np.array([-math.sin(th), math.cos(th)])
+        s = np.round(points @ wind / pitch, 9)  # along the wind [px]
+        r = np.round(points @ perp / pitch, 9)  # across [px]
+        a = SPACE_TAPS
+        self.col_of = (s.max() + a) - s  # layer column of each point at shift 0
+        self.row_of = r - r.min() + a
+        self.Lx = int(math.ceil(self.col_of.max())) + a + 1
+        self.ny = int(math.ceil(self.row_of.max())) + a + 1
+        self.P = _separable_map(self.col_of, self.row_of, self.Lx, self.ny, a)
+        self.pitch = pitch
+        self.speed = speed
+        self.screen = InfiniteScreen(self.ny, pitch, r0, L0, rng)
+        # functionals (n_func, n_points) -> layer frame (n_func, Lx * ny), in nm per rad
+        self.W = np.ascontiguousarray(
+            (self.P.T @ (functionals.T * RAD500_TO_NM)).T, dtype=np.float32
+        )
+        self.u = 0.0  # column shift at the previous frame's end
+        self._cache_j0 = 0
+        self._cache = np.zeros((functionals.shape[0], 0), dtype=np.float32)
+
+    def positions(self, speed_factor: np.ndarray, dt: float) -> np.ndarray:
+        """Column shifts at the middle of each frame for per-frame speed factors."""
+        step = self.speed * speed_factor * dt / self.pitch
+        end = self.u + np.cumsum(step)
+        mid = end - 0.5 * step
+        self.u = float(end[-1])
+        return mid
+
+    def evaluate(self, u: np.ndarray, sub: int = 256) -> np.ndarray:
+        """Functionals (n_func, T) at column shifts ``u`` (non-decreasing), in nm at r0_ref.
+
+        The interpolation runs on sub-blocks of ``sub`` frames so that its dense weight
+        matrices stay small (each column of weights has only 2 x TIME_TAPS non-zeros).
+        """
+        a = TIME_TAPS
+        ja = int(math.floor(u[0])) - a + 1
+        jb = int(math.floor(u[-1])) + a + 1
+        A = self._functionals(ja, jb)
+        out = np.empty((A.shape[0], u.size), dtype=np.float32)
+        for t0 in range(0, u.size, sub):
+            us = u[t0 : t0 + sub]
+            j0 = int(math.floor(us[0])) - a + 1
+            j1 = int(math.floor(us[-1])) + a + 1
+            out[:, t0 : t0 + sub] = A[:, j0 - ja : j1 - ja] @ interpolation_matrix(us, j0, j1 - j0)
+        return out
+
+    def phase(self, u: float, exact: bool = True) -> np.ndarray:
+        """Phase [nm at r0_ref] on the points at column shift ``u``.
+
+        ``exact=False`` takes the nearest whole-column shift (one sparse product instead of
+        sixteen window sums): statistically identical, off by at most half a pixel in time.
+        """
+        if not exact:
+            j = int(round(u))
+            self.screen.ensure(j + self.Lx, keep_from=j)
+            return (self.P @ self.screen.columns(j, j + self.Lx).ravel()) * RAD500_TO_NM
+        a = TIME_TAPS
+        j0 = int(math.floor(u)) - a + 1
+        w = lanczos(u - np.arange(j0, j0 + 2 * a), a)
+        w /= w.sum()
+        self.screen.ensure(j0 + 2 * a + self.Lx, keep_from=j0)
+        win = np.zeros((self.Lx, self.ny))
+        for k in range(2 * a):
+            win += w[k] * self.screen.columns(j0 + k, j0 + k + self.Lx)
+        return (self.P @ win.ravel()) * RAD500_TO_NM
+
+    def _functionals(self, ja: int, jb: int) -> np.ndarray:
+        """Functionals at whole-column shifts ja..jb-1 (cached across blocks)."""
+        c0, c1 = self._cache_j0, self._cache_j0 + self._cache.shape[1]
+        start = max(ja, c1) if c0 <= ja <= c1 else ja
+        parts = []
+        if c0 <= ja < c1:
+            parts.append(self._cache[:, ja - c0 : min(jb, c1) - c0])
+        if start < jb:
+            self.screen.ensure(jb + self.Lx, keep_from=ja)
+            S = self.screen.columns(start, jb - 1 + self.Lx)
+            ny = self.ny
+            X = as_strided(S, shape=(jb - start, self.Lx * ny), strides=(ny * 4, 4))
+            parts.append(self.W @ X.T)
+        A = np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]
+        keep = 2 * TIME_TAPS
+        self._cache = np.ascontiguousarray(A[:, -keep:])
+        self._cache_j0 = jb - self._cache.shape[1]
+        return A
+
+
+def _separable_map(col: np.ndarray, row: np.ndarray, Lx: int, ny: int, a: int) -> sparse.csr_matrix:
+    """Sparse (n_points, Lx * ny) Lanczos-a interpolation from the layer grid to the points."""
+    n = col.size
+    k = np.arange(-a + 1, a + 1)
+    c_idx = np.floor(col).astype(int)[:, None] + k[None, :]
+    r_idx = np.floor(row).astype(int)[:, None] + k[None, :]
+    wc = lanczos(col[:, None] - c_idx, a)
+    wr = lanczos(row[:, None] - r_idx, a)
+    wc /= wc.sum(axis=1, keepdims=True)
+    wr /= wr.sum(axis=1, keepdims=True)
+    w = (wc[:, :, None] * wr[:, None, :]).reshape(n, -1)
+    idx = (c_idx[:, :, None] * ny + r_idx[:, None, :]).reshape(n, -1)
+    rows = np.repeat(np.arange(n), idx.shape[1])
+    m = sparse.csr_matrix((w.ravel(), (rows, idx.ravel())), shape=(n, Lx * ny))
+    m.eliminate_zeros()
+    return m
+
+
+def _interp_log(log: list[tuple[float, float]] | None, t: np.ndarray, default: float) -> np.ndarray:
+    if not log:
+        return np.full(t.shape, default)
+    ts = np.array([p[0] for p in log])
+    vs = np.array([p[1] for p in log])
+    return np.interp(t, ts, vs)
+
+
+def merge_layers(cfg: AtmosphereConfig) -> list[tuple[float, float, float]]:
+    """(speed, direction, Cn2 fraction) of the distinct wind vectors.
+
+    On-axis, layers that move with the same velocity add up to one frozen-flow layer whose
+    Cn2 is their sum (independent Gaussian screens with a common motion), so they are
+    simulated as one: exact, and it saves a screen per duplicate.
+    """
+    merged: dict[tuple[float, float], float] = {}
+    for layer in cfg.layers:
+        key = (round(layer.wind_speed_ms, 9), round(layer.wind_direction_deg % 360.0, 9))
+        merged[key] = merged.get(key, 0.0) + layer.cn2_fraction
+    total = sum(merged.values())
+    return [(v, d, f / total) for (v, d), f in merged.items()]
+
+
+@dataclass
+class OpenLoopBlock:
+    """Open-loop functionals for ``T`` frames [nm], and the seeing at each frame."""
+
+    values: np.ndarray  # (n_func, T) float32
+    r0: np.ndarray  # (T,) r0 at 500 nm along the line of sight [m]
+    amplitude: np.ndarray  # (T,) phase scale relative to r0_ref
+
+
+class Atmosphere:
+    """All layers of one dataset, streamed block by block from ``start_time_s`` in the night."""
+
+    def __init__(
+        self, cfg: AtmosphereConfig, points: np.ndarray, pitch: float, functionals: np.ndarray,
+        frame_rate_hz: float, rng: np.random.Generator, start_time_s: float = 0.0,
+    ) -> None:
+        self.cfg = cfg
+        self.dt = 1.0 / frame_rate_hz
+        self.r0_ref = cfg.r0_los_500nm()
+        self.L0 = cfg.L0_m
+        self.start_time_s = start_time_s
+        self.frame = 0
+        self.layers = [
+            LayerStream(
+                points, pitch, functionals, self.r0_ref * frac ** (-3.0 / 5.0),
+                cfg.L0_m, speed, direction, np.random.default_rng(rng.integers(2**63)),
+            )
+            for speed, direction, frac in merge_layers(cfg)
+        ]
+        self._u_mid: list[np.ndarray] = []
+
+    def r0_series(self, t_s: np.ndarray) -> np.ndarray:
+        """r0 at 500 nm along the line of sight at night times ``t_s`` [m]."""
+        if not self.cfg.seeing_log:
+            return np.full(t_s.shape, self.r0_ref)
+        seeing = _interp_log(self.cfg.seeing_log, t_s, 1.0)
+        cosz = math.cos(math.radians(self.cfg.zenith_deg))
+        return seeing_to_r0(1.0, R0_WAVELENGTH_NM) / seeing * cosz**0.6
+
+    def next_block(
+        self, T: int, phase_frames: np.ndarray | None = None, exact: np.ndarray | None = None,
+    ) -> tuple[OpenLoopBlock, dict]:
+        """Advance ``T`` frames; optionally the full phase [nm] at some of them (block-relative).
+
+        ``exact`` flags, per requested frame, whether the fractional shift is interpolated
+        (maps, science images) or taken at the nearest column (fitting-error samples).
+        """
+        frames = self.frame + np.arange(T)
+        t_s = self.start_time_s + (frames + 0.5) * self.dt
+        r0 = self.r0_series(t_s)
+        amp = (self.r0_ref / r0) ** (5.0 / 6.0)
+        speed = _interp_log(self.cfg.wind_speed_log, t_s, 1.0)
+        total = None
+        phases: dict[int, np.ndarray] = {}
+        for layer in self.layers:
+            u = layer.positions(speed, self.dt)
+            v = layer.evaluate(u)
+            total = v if total is None else total + v
+            if phase_frames is not None:
+                for i, f in enumerate(phase_frames):
+                    p = layer.phase(float(u[f]), True if exact is None else bool(exact[i]))
+                    phases[int(f)] = phases[int(f)] + p if int(f) in phases else p
+        total *= amp[None, :].astype(np.float32)
+        for f in phases:
+            phases[f] *= amp[f]
+        self.frame += T
+        return OpenLoopBlock(total, r0, amp), phases

@@ -1,0 +1,272 @@
+"""The closed loop: streams a dataset block by block through a schedule of controllers.
+
+Per frame j (exposure [j, j+1) of the WFS):
+
+    e(j) = m_ol(j) - (w0 c[j - n0] + w1 c[j - n0 - 1])      measured, all DM modes
+    y(j) = e_n(j) + A_n e_rest(j)                           CM_n x S: the controlled modes
+    c[j] = controller(y up to j)
+
+where m_ol is the open-loop WFS-measured modal signal (turbulence, aliasing and noise) and
+(n0, w0, w1) model the fractional loop delay exactly (``AOSystem.delay_weights``). The
+loop is linear in the open-loop signal, so the atmosphere is streamed as functionals
+(``Atmosphere``) and the per-frame work is a handful of small vector operations.
+A controller that is a linear filter per mode (``modal_filter``, e.g. the integrator) is
+run for a whole block at once: the closed loop is then an exact IIR filter per mode.
+
+True residuals: over exposure j the DM shows c[j - n0] for a fraction w0 of the frame
+and c[j - n0 - 1] for w1, so the frame-averaged residual variance in the DM space is
+w0 |a(j) - c[j - n0]|^2 + w1 |a(j) - c[j - n0 - 1]|^2 (a: true KL coefficients).
+The whole-pupil residual adds the fitting error (exact, from the full phase, every
+``fitting_sample_every`` frames and held in between) and the variance beyond the grid's
+Nyquist frequency (analytic).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+from ..control.base import CommandHistory, Controller
+from .atmosphere import Atmosphere
+from .system import AOSystem
+from .telemetry import TelemetryBlock
+
+DIVERGED_NM = 1e6  # a modal command beyond this is a diverged loop
+
+
+class LoopDivergedError(RuntimeError):
+    """The loop's commands left any physical range (unstable settings)."""
+
+
+@dataclass
+class Segment:
+    """One stretch of a schedule: frames [start, stop) run by ``controller``."""
+
+    start: int
+    stop: int
+    controller: Controller
+    drop_frames: int = 0
+
+
+@dataclass
+class Recording:
+    """What to record besides the per-frame series (0 disables)."""
+
+    command_every: int = 10
+    map_every: int = 0
+
+
+class ClosedLoop:
+    """Runs one dataset through ``segments`` on ``system`` and ``atmosphere``."""
+
+    def __init__(
+        self, system: AOSystem, atmosphere: Atmosphere, h_mag: float, rng: np.random.Generator,
+        recording: Recording | None = None, history_frames: int = 64,
+    ) -> None:
+        self.system = system
+        self.atm = atmosphere
+        self.rng = rng
+        self.rec = recording or Recording()
+        nm = system.n_modes_max
+        self.n0, self.w0, self.w1 = system.delay_weights()
+        self.history = CommandHistory(nm, max(history_frames, self.n0 + 2))
+        cov = system.noise_covariance(h_mag)
+        self.noise_chol = (
+            np.linalg.cholesky(cov + 1e-12 * np.trace(cov) / nm * np.eye(nm)).astype(np.float32)
+            if np.any(cov) else None
+        )
+        self._fit_var: float | None = None
+        self._unres = system.unresolved_variance_nm2(atmosphere.r0_ref)
+
+    def run(
+        self, segments: list[Segment], block_frames: int | None = None,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> Iterator[TelemetryBlock]:
+        """Yield one ``TelemetryBlock`` per block until the last segment ends (or a stop)."""
+        n_frames = segments[-1].stop
+        block = block_frames or self.system.cfg.block_frames
+        start = 0
+        segments[0].controller.start(self.history)
+        while start < n_frames:
+            if should_stop is not None and should_stop():
+                return
+            T = min(block, n_frames - start)
+            yield self._block(start, T, segments)
+            start += T
+
+    # -- one block ----------------------------------------------------------------------
+    def _block(self, start: int, T: int, segments: list[Segment]) -> TelemetryBlock:
+        sysm, nm, n0 = self.system, self.system.n_modes_max, self.n0
+        frames = start + np.arange(T)
+        fit_rel = np.nonzero(frames % sysm.cfg.fitting_sample_every == 0)[0]
+        map_rel = np.nonzero(frames % self.rec.map_every == 0)[0] if self.rec.map_every else []
+        want = np.union1d(fit_rel, map_rel).astype(int)
+        ol, phases = self.atm.next_block(T, want, exact=np.isin(want, map_rel))
+        m = ol.values[:nm]
+        if self.noise_chol is not None:
+            m = m + self.noise_chol @ self.rng.standard_normal((nm, T), dtype=np.float32)
+        m = np.ascontiguousarray(m.T, dtype=np.float64)  # (T, nm)
+        a = np.ascontiguousarray(ol.values[nm:].T, dtype=np.float64)
+
+        Y = np.zeros((T, nm))  # measured residual in the controlled modes (zero-padded)
+        C = np.empty((T + n0 + 1, nm))  # commands c[start - n0 - 1 .. start + T - 1]
+        for k in range(n0 + 1):
+            C[k] = self.history.get(n0 + 1 - k)
+        seg_of = np.empty(T, dtype=np.int16)
+        dropped = np.zeros(T, dtype=bool)
+        n_of = np.empty(T, dtype=np.int64)
+        for i, seg in enumerate(segments):
+            lo, hi = max(seg.start - start, 0), min(seg.stop - start, T)
+            if lo >= hi:
+                continue
+            if seg.start - start == lo and seg.start > 0:
+                seg.controller.start(self.history)
+            seg_of[lo:hi] = i
+            n_of[lo:hi] = seg.controller.n_modes
+            if i > 0:
+                dropped[lo : min(hi, seg.start + seg.drop_frames - start)] = True
+            if hasattr(seg.controller, "modal_filter"):
+                self._run_filter(seg.controller, m, C, Y, lo, hi)
+            else:
+                self._run_frames(seg.controller, m, C, Y, lo, hi)
+        if not np.all(np.isfinite(C)) or np.abs(C).max() > DIVERGED_NM:
+            raise LoopDivergedError(f"DM commands diverged in frames {start}..{start + T - 1}")
+        return self._telemetry(frames, a, Y, C, n_of, seg_of, dropped, ol, phases)
+
+    def _run_frames(self, ctrl: Controller, m, C, Y, lo: int, hi: int) -> None:
+        """Generic path: one controller step per frame."""
+        n0, w0, w1, hist = self.n0, self.w0, self.w1, self.history
+        n = ctrl.n_modes
+        A_n = self.system.reduction(n) if n < self.system.n_modes_max else None
+        for j in range(lo, hi):
+            e = m[j] - w0 * C[j + 1] - w1 * C[j]
+            y = e if A_n is None else e[:n] + A_n @ e[n:]
+            c = ctrl.step(y)
+            hist.push(c)
+            C[n0 + 1 + j] = c
+            Y[j, :n] = y
+
+    def _run_filter(self, ctrl, m, C, Y, lo: int, hi: int) -> None:
+        """Block path for a modal linear controller A_i(z) c_i = b_i y_i: exact IIR per mode.
+
+        The uncontrolled modes (b = 0) evolve on their own, so their measured residual and
+        hence the input u = e_n + A_n e_rest of the controlled ones is known for the block;
+        each controlled mode then obeys (A_i(z) + b_i P(z)) c_i = b_i u_i with the plant
+        P(z) = w0 z^-n0 + w1 z^-(n0+1).
+        """
+        n0, w0, w1 = self.n0, self.w0, self.w1
+        nm, n = self.system.n_modes_max, ctrl.n_modes
+        b, A = ctrl.modal_filter()  # b: (nm,), A: (nm, na) with A[:, 0] == 1
+        T = hi - lo
+        ncl = max(A.shape[1], n0 + 2)
+        past = C[lo : lo + n0 + 1][::-1]  # c[j-1], c[j-2], ... for the block's first frame j
+        # closed-loop denominators
+        acl = np.zeros((nm, ncl))
+        acl[:, : A.shape[1]] = A
+        acl[:, n0] += b * w0
+        acl[:, n0 + 1] += b * w1
+        out = np.empty((T, nm))
+        u = m[lo:hi].copy()
+        rest = np.arange(n, nm)
+        if rest.size:
+            zero = np.zeros((T, rest.size))
+            out[:, rest] = _filter_groups(zero, b[rest], acl[rest], past[:, rest])
+            cr = np.vstack([C[lo : lo + n0 + 1, rest], out[:, rest]])
+            e_rest = m[lo:hi, rest] - w0 * cr[1 : 1 + T] - w1 * cr[:T]
+            u[:, :n] += e_rest @ self.system.reduction(n).T
+        ctl = np.arange(n)
+        out[:, ctl] = _filter_groups(u[:, ctl], b[ctl], acl[ctl], past[:, ctl])
+        C[n0 + 1 + lo : n0 + 1 + hi] = out
+        full = np.vstack([C[lo : lo + n0 + 1], out])
+        Y[lo:hi, :n] = u[:, :n] - w0 * full[1 : 1 + T, :n] - w1 * full[:T, :n]
+        for row in out[-min(T, self.history.capacity):]:
+            self.history.push(row)
+        ctrl.command_ = out[-1].copy()
+
+    # -- telemetry ----------------------------------------------------------------------
+    def _telemetry(self, frames, a, Y, C, n_of, seg_of, dropped, ol, phases) -> TelemetryBlock:
+        sysm = self.system
+        n0, w0, w1 = self.n0, self.w0, self.w1
+        T = frames.size
+        r_new = a - C[1 : 1 + T]  # a(j) - c[j - n0]
+        r_old = a - C[0:T]  # a(j) - c[j - n0 - 1]
+        cum = np.cumsum(w0 * r_new**2 + w1 * r_old**2, axis=1)
+        var_ctrl = cum[np.arange(T), n_of - 1]
+        var_dm = cum[:, -1]
+        fit = self._fitting_series(frames, phases)
+        unres = self._unres * ol.amplitude**2
+        blk = TelemetryBlock(
+            frame=frames.astype(np.int64), time_s=frames / sysm.cfg.frame_rate_hz,
+            series={
+                "wfs_rms_nm": np.sqrt(np.sum(Y**2, axis=1)).astype(np.float32),
+                "true_rms_controlled_nm": np.sqrt(var_ctrl).astype(np.float32),
+                "true_rms_dm_nm": np.sqrt(var_dm).astype(np.float32),
+                "true_rms_pupil_nm": np.sqrt(var_dm + fit + unres).astype(np.float32),
+                "r0_m": ol.r0.astype(np.float32),
+            },
+            segment=seg_of, dropped=dropped,
+        )
+        ce = self.rec.command_every
+        if ce:
+            sel = np.nonzero(frames % ce == 0)[0]
+            blk.command_frame = frames[sel].astype(np.int64)
+            blk.commands = sysm.actuator_commands(C[n0 + 1 + sel].T).T.astype(np.float32)
+        me = self.rec.map_every
+        if me:
+            sel = [j for j in sorted(phases) if frames[j] % me == 0]
+            blk.map_frame = frames[sel].astype(np.int64)
+            if sel:
+                dm_maps, res_maps = [], []
+                for j in sel:
+                    cmd = w0 * C[1 + j] + w1 * C[j]
+                    dm_maps.append(sysm.dm.to_image(sysm.actuator_commands(cmd)))
+                    res = phases[j] - sysm.dm_shape(cmd)
+                    res -= res[sysm.grid.in_pupil].mean()
+                    res_maps.append(sysm.grid.to_image(res))
+                blk.dm_maps = np.stack(dm_maps)
+                blk.residual_maps = np.stack(res_maps)
+        return blk
+
+    def _fitting_series(self, frames: np.ndarray, phases: dict[int, np.ndarray]) -> np.ndarray:
+        """Fitting error [nm^2] per frame: exact at sample frames, held in between."""
+        sysm, nm = self.system, self.system.n_modes_max
+        every = sysm.cfg.fitting_sample_every
+        inside = sysm.grid.in_pupil
+        w_true = sysm.functionals[nm:]
+        fit = np.empty(frames.size)
+        samples = [j for j in sorted(phases) if frames[j] % every == 0]
+        held = self._fit_var
+        last = 0
+        for j in samples:
+            ph = phases[j]
+            p = ph[inside] - ph[inside].mean()
+            value = max(0.0, float(np.mean(p**2) - np.sum((w_true @ ph) ** 2)))
+            fit[last:j] = value if held is None else held
+            held, last = value, j
+        fit[last:] = held if held is not None else 0.0
+        self._fit_var = held
+        return fit
+
+
+def _filter_groups(u: np.ndarray, b: np.ndarray, acl: np.ndarray, past: np.ndarray) -> np.ndarray:
+    """Run ``acl(z) c = b u`` per column, grouping columns with identical coefficients.
+
+    ``past`` holds c[-1], c[-2], ... (rows) for the initial conditions (scipy's lfiltic
+    for a constant numerator, vectorised over columns).
+    """
+    out = np.empty_like(u)
+    keys = np.column_stack([b, acl])
+    uniq, inv = np.unique(keys, axis=0, return_inverse=True)
+    N = acl.shape[1] - 1
+    for g, row in enumerate(uniq):
+        cols = np.nonzero(inv.ravel() == g)[0]
+        bg, ag = np.zeros(N + 1), row[1:]
+        bg[0] = row[0]
+        zi = np.zeros((N, cols.size))
+        for k in range(N):
+            zi[k] = -np.sum(ag[k + 1 :, None] * past[: N - k, cols], axis=0)
+        out[:, cols] = lfilter(bg, ag, u[:, cols], axis=0, zi=zi)[0]
+    return out

@@ -1,0 +1,131 @@
+"""Assemble the AO system: grid, DM, KL modes, sensor, calibration, loop functionals.
+
+Calibration is done as on the bench: the interaction matrix is measured by push-pull of
+each KL mode through the sensor's ``measure`` (for the linear sensor this is exact), and
+the command matrix is its pseudo-inverse. Everything the loop needs per frame is then a
+linear functional of the open-loop phase:
+
+* ``W_meas = CM G``: the WFS-measured modal coefficients (all DM-space modes, with
+  aliasing and the sensor's pixel averaging), in nm;
+* ``W_true``: the true DM-space KL coefficients (projection on the orthonormal modes).
+
+With n controlled modes the command matrix is CM_n = pinv(D_n); since the columns of D_n
+lie in the range of D_all, CM_n s = CM_n D_all CM_all s = [I | A_n] (CM_all s) with
+A_n = CM_n D_rest: so the loop streams CM_all s once and reduces it per segment.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from .config import SystemConfig
+from .dm import DeformableMirror, make_dm
+from .grid import PupilGrid, make_grid
+from .modes import ModalBasis, make_kl_basis
+from .turbulence import RAD500_TO_NM, variance_beyond_square
+from .wfs import LinearPyramid, make_linear_pyramid
+
+POKE_NM = 10.0  # push-pull amplitude of the calibration [nm RMS]
+
+
+@dataclass
+class AOSystem:
+    """A calibrated single-conjugate AO system (the Keck II PyWFS by default)."""
+
+    cfg: SystemConfig
+    L0: float
+    grid: PupilGrid
+    dm: DeformableMirror
+    basis: ModalBasis
+    wfs: LinearPyramid
+    interaction: np.ndarray  # (n_slopes, n_modes) slopes per nm of mode
+    command: np.ndarray  # (n_modes, n_slopes)
+    _reductions: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+
+    @property
+    def n_modes_max(self) -> int:
+        """Number of KL modes of the DM space (the most that can be controlled)."""
+        return self.basis.n_modes
+
+    @property
+    def area_m2(self) -> float:
+        """Collecting area of the pupil [m^2]."""
+        return self.grid.n_pupil * self.grid.pitch**2
+
+    @cached_property
+    def functionals(self) -> np.ndarray:
+        """(2 n_modes, n_points): WFS-measured then true modal coefficients per nm of OPD."""
+        w_meas = self.command @ self.wfs.operator.toarray()
+        inside = self.grid.in_pupil
+        w_true = np.zeros((self.n_modes_max, self.grid.n_points))
+        w_true[:, inside] = self.basis.shapes[inside].T / inside.sum()
+        if not self.cfg.wfs.aliasing:
+            w_meas = w_true.copy()
+        return np.vstack([w_meas, w_true])
+
+    def reduction(self, n_modes: int) -> np.ndarray:
+        """A_n (n, n_max - n): measured coefficients of n controlled modes from all of them."""
+        if n_modes not in self._reductions:
+            D = self.interaction
+            cm_n = np.linalg.pinv(D[:, :n_modes])
+            self._reductions[n_modes] = cm_n @ D[:, n_modes:]
+        return self._reductions[n_modes]
+
+    def noise_covariance(self, h_mag: float) -> np.ndarray:
+        """Covariance [nm^2] of the WFS noise on the measured modal coefficients (all modes)."""
+        sigma = self.wfs.slope_noise_nm(h_mag, self.area_m2)
+        if not self.cfg.wfs.aliasing:  # an ideal modal sensor: same noise level per slope
+            pass
+        return sigma**2 * (self.command @ self.command.T)
+
+    def modal_gains(self, n_modes: int, gain: float, lo_gain: float, ho_gain: float,
+                    cof_lod: float) -> np.ndarray:
+        """g times the LO gain below CoF (lambda/D) and the HO gain above, per mode."""
+        f = self.basis.frequency_lod[:n_modes]
+        return gain * np.where(f < cof_lod, lo_gain, ho_gain)
+
+    def unresolved_variance_nm2(self, r0: float) -> float:
+        """Phase variance beyond the grid's Nyquist frequency [nm^2]: added to the pupil RMS."""
+        return variance_beyond_square(0.5 / self.grid.pitch, r0, self.L0) * RAD500_TO_NM**2
+
+    def delay_weights(self) -> tuple[int, float, float]:
+        """(n0, w0, w1): frame j's WFS sees w0 c[j - n0] + w1 c[j - n0 - 1].
+
+        The command computed from frame k (exposure [k, k+1)) reaches the DM at
+        k + 1 + tau with tau = delay - 1/2 (the delay counts from mid-exposure) and is held one
+        frame; w1 is the part of exposure j during which the older command is still on.
+        """
+        tau = self.cfg.delay_frames - 0.5
+        n0 = int(math.floor(tau + 1e-12)) + 1
+        frac = tau - (n0 - 1)
+        if frac < 1e-12:
+            frac = 0.0
+        return n0, 1.0 - frac, frac
+
+    def actuator_commands(self, modal: np.ndarray) -> np.ndarray:
+        """Modal command vector(s) [nm] -> actuator commands [nm]."""
+        return self.basis.commands[:, : modal.shape[0]] @ modal
+
+    def dm_shape(self, modal: np.ndarray) -> np.ndarray:
+        """DM surface contribution to the OPD on the support points [nm]."""
+        return self.basis.shapes[:, : modal.shape[0]] @ modal
+
+
+def build_system(cfg: SystemConfig, L0: float) -> AOSystem:
+    """Build and calibrate the system (a few seconds; KL modes depend on L0 / D only)."""
+    grid = make_grid(cfg.diameter_m, cfg.wfs.pixels_across, cfg.screen_oversampling,
+                     cfg.obscuration, cfg.pupil)
+    dm = make_dm(grid.xy, cfg.diameter_m, cfg.dm.actuators_across, cfg.dm.coupling,
+                 cfg.dm.illuminated_margin)
+    basis = make_kl_basis(grid, dm.influence.toarray(), L0)
+    wfs = make_linear_pyramid(grid, cfg.wfs, cfg.frame_rate_hz)
+    # push-pull calibration of every mode through the sensor
+    push = wfs.measure(POKE_NM * basis.shapes)
+    pull = wfs.measure(-POKE_NM * basis.shapes)
+    D = np.asarray((push - pull) / (2.0 * POKE_NM))
+    CM = np.linalg.pinv(D)
+    return AOSystem(cfg, L0, grid, dm, basis, wfs, D, CM)
