@@ -81,6 +81,20 @@ class ClosedLoop:
         self._fit_var: float | None = None
         self._unres = system.unresolved_variance_nm2(atmosphere.r0_ref)
 
+    def settle(self, controller: Controller, n_frames: int) -> None:
+        """Close the loop for ``n_frames`` before the dataset starts (not recorded).
+
+        At the telescope a dataset starts with the loop already closed; this removes the
+        loop-closing transient from the statistics. The atmosphere moves on meanwhile.
+        """
+        block = self.system.cfg.block_frames
+        controller.start(self.history)
+        done = 0
+        while done < n_frames:
+            T = min(block, n_frames - done)
+            self._block(0, T, [Segment(0, T, controller)])
+            done += T
+
     def run(
         self, segments: list[Segment], block_frames: int | None = None,
         should_stop: Callable[[], bool] | None = None,
@@ -126,8 +140,7 @@ class ClosedLoop:
                 seg.controller.start(self.history)
             seg_of[lo:hi] = i
             n_of[lo:hi] = seg.controller.n_modes
-            if i > 0:
-                dropped[lo : min(hi, seg.start + seg.drop_frames - start)] = True
+            dropped[lo : min(hi, seg.start + seg.drop_frames - start)] = True
             if hasattr(seg.controller, "modal_filter"):
                 self._run_filter(seg.controller, m, C, Y, lo, hi)
             else:
@@ -160,31 +173,24 @@ class ClosedLoop:
         n0, w0, w1 = self.n0, self.w0, self.w1
         nm, n = self.system.n_modes_max, ctrl.n_modes
         b, A = ctrl.modal_filter()  # b: (nm,), A: (nm, na) with A[:, 0] == 1
-        T = hi - lo
         ncl = max(A.shape[1], n0 + 2)
-        past = C[lo : lo + n0 + 1][::-1]  # c[j-1], c[j-2], ... for the block's first frame j
-        # closed-loop denominators
-        acl = np.zeros((nm, ncl))
+        acl = np.zeros((nm, ncl))  # closed-loop denominators A + b P
         acl[:, : A.shape[1]] = A
         acl[:, n0] += b * w0
         acl[:, n0 + 1] += b * w1
-        out = np.empty((T, nm))
-        u = m[lo:hi].copy()
-        rest = np.arange(n, nm)
-        if rest.size:
-            zero = np.zeros((T, rest.size))
-            out[:, rest] = _filter_groups(zero, b[rest], acl[rest], past[:, rest])
-            cr = np.vstack([C[lo : lo + n0 + 1, rest], out[:, rest]])
-            e_rest = m[lo:hi, rest] - w0 * cr[1 : 1 + T] - w1 * cr[:T]
-            u[:, :n] += e_rest @ self.system.reduction(n).T
-        ctl = np.arange(n)
-        out[:, ctl] = _filter_groups(u[:, ctl], b[ctl], acl[ctl], past[:, ctl])
-        C[n0 + 1 + lo : n0 + 1 + hi] = out
-        full = np.vstack([C[lo : lo + n0 + 1], out])
-        Y[lo:hi, :n] = u[:, :n] - w0 * full[1 : 1 + T, :n] - w1 * full[:T, :n]
-        for row in out[-min(T, self.history.capacity):]:
+        past = C[lo : lo + n0 + 1][::-1]  # c[j-1], c[j-2], ... for the block's first frame j
+        new = slice(n0 + 1 + lo, n0 + 1 + hi)  # rows of C written here
+        if n < nm:  # uncontrolled modes first: their residual feeds the controlled ones
+            C[new, n:] = _filter_groups(np.zeros((hi - lo, nm - n)), b[n:], acl[n:], past[:, n:])
+            e_rest = m[lo:hi, n:] - w0 * C[lo + 1 : hi + 1, n:] - w1 * C[lo:hi, n:]
+            u = m[lo:hi, :n] + e_rest @ self.system.reduction(n).T
+        else:
+            u = m[lo:hi]
+        C[new, :n] = _filter_groups(u, b[:n], acl[:n], past[:, :n])
+        Y[lo:hi, :n] = u - w0 * C[lo + 1 : hi + 1, :n] - w1 * C[lo:hi, :n]
+        for row in C[new][-min(hi - lo, self.history.capacity):]:
             self.history.push(row)
-        ctrl.command_ = out[-1].copy()
+        ctrl.command_ = C[n0 + hi].copy()
 
     # -- telemetry ----------------------------------------------------------------------
     def _telemetry(self, frames, a, Y, C, n_of, seg_of, dropped, ol, phases) -> TelemetryBlock:
