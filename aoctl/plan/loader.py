@@ -1,0 +1,335 @@
+"""Read a plan file, compose it with the config groups and overrides, validate it.
+
+This is the one place aoctl calls Hydra. The plan file is Hydra's *primary* config: it
+picks config groups from ``conf/`` with a ``defaults:`` list and may override any key;
+command-line overrides use Hydra's override grammar. Hydra only finds a primary config
+in its initial search path (``compose`` caches the lookup before ``hydra.searchpath``
+applies), so the loader copies the conf tree and the plan into a temporary config
+directory and initialises Hydra there. Hydra 1.3 overrides list elements by index
+(``datasets.0.controllers.integrator.gain=0.3``) natively, so no post-processing is needed.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import shutil
+import tempfile
+import warnings
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import ValidationError
+
+from aoctl.plan.errors import PlanError, line, validation_problems
+from aoctl.plan.problems import dotted
+from aoctl.plan.safety import interpolation_problem, unsafe
+from aoctl.plan.schema import Plan, non_finite, scale_lengths
+
+PRIMARY = "__aoctl_plan__"
+
+
+def _compose_errors() -> tuple[type[BaseException], ...]:
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    # Hydra also fails with plain ValueError / TypeError / KeyError on some bad overrides
+    # (e.g. ``~datasets.0``); YAML errors come from a config group file.
+    return (
+        HydraException,
+        OmegaConfBaseException,
+        yaml.YAMLError,
+        ValueError,
+        TypeError,
+        LookupError,
+    )
+
+
+@dataclass(frozen=True)
+class LoadedPlan:
+    """A validated plan, the composed dict it came from and the file text as given."""
+
+    plan: Plan
+    resolved: dict[str, Any]
+    source_text: str
+    path: Path | None = None
+    overrides: tuple[str, ...] = ()
+
+    def scaled(self, length_scale: float) -> LoadedPlan:
+        """Every dataset ``length_scale`` times as long (see ``Plan.scaled``)."""
+        try:
+            resolved = scale_lengths(self.resolved, length_scale)
+        except ValueError as exc:
+            raise PlanError(f"length scale: {exc}") from None
+        plan = validate_plan(resolved, context=f"after scaling lengths by {length_scale:g}")
+        return replace(self, plan=plan, resolved=resolved)
+
+    def with_seed(self, seed: int) -> LoadedPlan:
+        """The same plan with another seed."""
+        resolved = {**self.resolved, "seed": seed}
+        return replace(self, plan=validate_plan(resolved), resolved=resolved)
+
+
+def conf_dir() -> Path:
+    """The config groups: installed package data ``aoctl.conf``, else ``<repo>/conf``."""
+    try:
+        spec = importlib.util.find_spec("aoctl.conf")
+    except ModuleNotFoundError:
+        spec = None
+    for location in (spec.submodule_search_locations or []) if spec else []:
+        if Path(location, "system").is_dir():
+            return Path(location).resolve()
+    source_tree = Path(__file__).resolve().parents[2] / "conf"
+    if not source_tree.is_dir():
+        raise PlanError(
+            f"aoctl's config groups are missing: no package data aoctl.conf and no {source_tree}"
+        )
+    return source_tree
+
+
+def load_plan(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> LoadedPlan:
+    """Load, compose and validate a plan; raise ``PlanError`` listing every problem."""
+    path = Path(path)
+    overrides = tuple(overrides)
+    source_text = _read(path)
+    raw = _parse_yaml(path, source_text)
+    problems = [line(loc, msg, v) for loc, msg, v in unsafe(raw)] + _hydra_key_problems(raw)
+    problems += _override_problems(overrides)
+    if problems:
+        raise PlanError(problems)
+    composed = _compose(path, source_text, overrides)
+    problems = [line(loc, msg, v) for loc, msg, v in unsafe(composed)]
+    if problems:
+        raise PlanError(problems)
+    resolved = _resolve(composed)
+    try:
+        plan = validate_plan(resolved)
+    except PlanError as exc:
+        raise PlanError(_with_group_hints(exc.problems, resolved)) from None
+    return LoadedPlan(plan, resolved, source_text, path, overrides)
+
+
+def validate_plan(data: dict[str, Any], context: str = "") -> Plan:
+    """``Plan.model_validate`` with errors as ``PlanError`` lines (``context`` prefixes them)."""
+    bad = [line(loc, "must be a finite number", v) for loc, v in non_finite(data)]
+    try:
+        plan = Plan.model_validate(data)
+    except ValidationError as exc:
+        flagged = tuple(f"{b.split(': ', 1)[0]}: " for b in bad)
+        problems = bad + [p for p in validation_problems(exc, Plan) if not p.startswith(flagged)]
+    else:
+        if not bad:
+            return plan
+        problems = bad
+    if context:
+        problems = [f"{p} [{context}]" for p in problems]
+    raise PlanError(problems)
+
+
+def _with_group_hints(problems: list[str], resolved: dict[str, Any]) -> list[str]:
+    """``system: keck_pywfs`` in the plan body: say that groups are picked in ``defaults``."""
+    conf, out = conf_dir(), list(problems)
+    for key, value in resolved.items():
+        if isinstance(value, str) and (conf / key).is_dir():
+            options = ", ".join(sorted(p.stem for p in (conf / key).glob("*.yaml")))
+            hint = (
+                f"{key}: a config group; choose it in the defaults list, e.g. "
+                f"defaults: [{{{key}: {value}}}, _self_] (got {value!r}; allowed: {options})"
+            )
+            out = [hint] + [p for p in out if not p.startswith(f"{key}: ")]
+    return out
+
+
+def _read(path: Path) -> str:
+    if not path.exists():
+        raise PlanError(f"{path}: no such plan file")
+    if path.is_dir():
+        raise PlanError(f"{path}: is a directory, not a plan file")
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise PlanError(f"{path}: not a text (UTF-8) file") from None
+    except OSError as exc:
+        raise PlanError(f"{path}: cannot read ({exc.strerror or exc})") from None
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """YAML's safe loader, refusing a key given twice in one mapping (YAML says undefined)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key == "<<" or not isinstance(key, str | int | float | bool):
+                continue  # merge keys and unhashable keys: left to the base loader
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key!r} appears twice", key_node.start_mark
+                )
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def _parse_yaml(path: Path, text: str) -> dict[str, Any]:
+    try:
+        raw = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark else str(path)
+        what = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise PlanError(f"{where}: malformed YAML: {what}") from None
+    if raw is None:
+        raise PlanError(f"{path}: the plan is empty; expected a mapping of keys to values")
+    if not isinstance(raw, dict):
+        raise PlanError(
+            f"{path}: a plan must be a mapping of keys to values (got a {type(raw).__name__})"
+        )
+    return raw
+
+
+def _hydra_key_problems(raw: dict[str, Any]) -> list[str]:
+    """Hydra's own settings (search path, launcher, ...) are not part of a plan."""
+    out = []
+    if "hydra" in raw:
+        out.append("hydra: Hydra's own settings are not part of a plan")
+    defaults = raw.get("defaults")
+    for i, entry in enumerate(defaults if isinstance(defaults, list) else []):
+        keys = entry.keys() if isinstance(entry, dict) else [entry]
+        if any(re.match(r"^(override\s+)?hydra(/|$)", str(k)) for k in keys):
+            out.append(
+                f"defaults.{i}: Hydra's own config groups are not part of a plan (got {entry!r})"
+            )
+    return out
+
+
+def _override_problems(overrides: tuple[str, ...]) -> list[str]:
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import OverrideParseException
+
+    parser = OverridesParser.create()
+    out = []
+    for text in overrides:
+        try:
+            (override,) = parser.parse_overrides([text])
+        except OverrideParseException as exc:
+            out.append(
+                f"override {text!r}: not key=value in Hydra's override grammar "
+                f"({str(exc).splitlines()[0]})"
+            )
+            continue
+        key = override.key_or_group
+        if override.is_sweep_override():
+            out.append(
+                f"override {text!r}: sweeps (a=1,2, range(), choice(), glob()) are not "
+                "supported here; give one value (quote it, key='a,b', for a comma "
+                "inside a string)"
+            )
+        elif key == "hydra" or key.startswith(("hydra.", "hydra/")):
+            out.append(f"override {text!r}: Hydra's own settings are not part of a plan")
+        elif why := interpolation_problem(text):
+            out.append(f"override {text!r}: {why}")
+    return out
+
+
+def _compose(path: Path, source_text: str, overrides: tuple[str, ...]) -> dict[str, Any]:
+    """The plan composed with its config groups and overrides, interpolations unresolved."""
+    conf = conf_dir()
+    with tempfile.TemporaryDirectory(prefix="aoctl-plan-") as tmp:
+        config_dir = Path(tmp, "conf")
+        shutil.copytree(conf, config_dir, ignore=shutil.ignore_patterns("__pycache__", "*.py"))
+        (config_dir / f"{PRIMARY}.yaml").write_text(source_text, encoding="utf-8")
+        try:
+            return _compose_in(config_dir, overrides)
+        except _compose_errors() as exc:
+            blame_overrides = bool(overrides) and _composes(config_dir)
+            raise PlanError(
+                _hydra_message(exc, path, conf, config_dir, overrides if blame_overrides else ())
+            ) from None
+
+
+def _compose_in(config_dir: Path, overrides: tuple[str, ...]) -> dict[str, Any]:
+    """Hydra's compose, the one call site in aoctl."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with warnings.catch_warnings():
+        # Without ``_self_`` Hydra appends it (the plan overrides its groups) and warns
+        # about the 1.0 -> 1.1 migration; for a plan that is the documented meaning.
+        warnings.filterwarnings("ignore", message=".*Defaults list is missing `_self_`")
+        with initialize_config_dir(config_dir=str(config_dir), version_base="1.3"):
+            cfg = compose(config_name=PRIMARY, overrides=list(overrides))
+    composed = OmegaConf.to_container(cfg, resolve=False)
+    assert isinstance(composed, dict)
+    composed.pop("hydra", None)
+    return composed
+
+
+def _composes(config_dir: Path) -> bool:
+    """Whether the plan composes without overrides (to tell whose fault an error is)."""
+    try:
+        _compose_in(config_dir, ())
+    except _compose_errors():
+        return False
+    return True
+
+
+def _resolve(composed: dict[str, Any]) -> dict[str, Any]:
+    """Resolve the plain ``${a.b}`` references; ``???`` (a required value) is an error."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
+
+    try:
+        resolved = OmegaConf.to_container(
+            OmegaConf.create(composed), resolve=True, throw_on_missing=True
+        )
+    except MissingMandatoryValue as exc:
+        raise PlanError(f"{_key(exc)}: required, but the plan leaves it as ???") from None
+    except OmegaConfBaseException as exc:
+        msg = getattr(exc, "msg", None) or str(exc)
+        raise PlanError(f"{_key(exc)}: {msg.splitlines()[0]}") from None
+    assert isinstance(resolved, dict)
+    return resolved
+
+
+def _hydra_message(
+    exc: Exception, path: Path, conf: Path, config_dir: Path, overrides: tuple[str, ...]
+) -> list[str]:
+    """Hydra's message as one line per problem, naming the plan file, not the temp copy.
+
+    ``overrides`` is non-empty when the plan composes without them (they are to blame).
+    """
+    text = str(exc).replace(f"'{PRIMARY}'", f"'{path}'").replace(str(config_dir), str(conf))
+    if missing := re.search(r"Could not find '([^']+)/([^']+)'", text):
+        group, option = missing.groups()
+        options = sorted(p.stem for p in (conf / group).glob("*.yaml"))
+        return [
+            f"{dotted(tuple(group.split('/')))}: no config {option!r} in group {group!r} "
+            f"(available: {', '.join(options) or 'none'})"
+        ]
+    if unknown := re.search(r"Could not override '([^']+)'", text):
+        key = unknown.group(1)
+        return [
+            f"{key}: no such key in the plan to override; add a new key with "
+            f"+{key}=VALUE (override {_override_for(key, overrides)!r})"
+        ]
+    cause = exc.__cause__
+    if re.match(r"Error merging override", text) and getattr(cause, "full_key", None):
+        return [
+            f"{_key(cause)}: {str(cause).splitlines()[0]} "
+            f"(override {text.split('override ', 1)[1].strip()!r})"
+        ]
+    lines = [s.strip() for s in text.split("Config search path:")[0].splitlines() if s.strip()]
+    where = f"overrides {list(overrides)}" if overrides else str(path)
+    return [f"{where}: {' '.join(lines) or type(exc).__name__}"]
+
+
+def _override_for(key: str, overrides: tuple[str, ...]) -> str:
+    """The override text that sets ``key`` (or the key itself when none matches)."""
+    return next((o for o in overrides if o.split("=", 1)[0].lstrip("+~") == key), key)
+
+
+def _key(exc: BaseException) -> str:
+    """OmegaConf's ``full_key`` (``datasets[3].name``) as a dotted plan path."""
+    return re.sub(r"\[(\d+)\]", r".\1", getattr(exc, "full_key", None) or "") or "plan"

@@ -1,0 +1,30 @@
+# Keck II adaptive optics with the near-infrared pyramid WFS (PyWFS) feeding NIRC2:
+# the reference system of van Kooten et al. 2021 (SPIE, "Status of predictive wavefront
+# control on Keck II adaptive optics bench", Sec. 2). Every field of SystemConfig
+# (aoctl/sim/config.py) is written out so a run's resolved plan shows what was simulated.
+name: keck_pywfs
+diameter_m: 10.0            # Keck II primary, 10 m
+obscuration: 0.24           # central obscuration ratio of the circular default pupil
+pupil: circular             # keck_segmented is optional fidelity
+frame_rate_hz: 1000.0       # PyWFS RTC (CACAO) at 1 kHz (paper Sec. 2)
+delay_frames: 1.7           # total AO delay 1.7 ms at full frame rate (Cetre et al. 2018, via the paper)
+screen_oversampling: 1      # phase points per WFS pixel: 0.25 m at 40 px across 10 m
+fitting_sample_every: 50    # frames between exact whole-pupil fitting-error evaluations
+block_frames: 1000          # frames simulated per block (telemetry granularity)
+wfs:
+  model: linear
+  band: H                   # PyWFS works in H band (paper Sec. 2)
+  wavelength_nm: 1630.0
+  bandwidth_nm: 290.0
+  pixels_across: 40         # 40 pixels across the pupil (paper Sec. 2)
+  modulation_lod: 5.0       # modulation radius 5 lambda/D (paper Sec. 2)
+  throughput: 0.1           # telescope + AO + WFS + QE
+  read_noise_e: 0.5
+  excess_noise_factor: 1.0
+  noise: true
+  aliasing: true
+dm:
+  actuators_across: 21      # 21x21 Xinetics DM (paper Sec. 2)
+  coupling: 0.3
+  stroke_nm: null           # no stroke clipping
+  illuminated_margin: 1.0

@@ -1,0 +1,1 @@
+# expect: empty.yaml: the plan is empty
