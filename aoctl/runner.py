@@ -30,7 +30,6 @@ from .sim.atmosphere import Atmosphere
 from .sim.loop import ClosedLoop, LoopDivergedError, Recording, Segment
 from .sim.system import AOSystem, build_system
 
-
 #: Frames the loop runs closed, unrecorded, before each dataset (as at the telescope the
 #: loop is closed before a sequence starts): removes the loop-closing transient.
 SETTLE_FRAMES = 500
@@ -172,7 +171,8 @@ def _run_dataset(
                      system.functionals.astype(np.float32), rate, atm_rng,
                      night_time_s - SETTLE_FRAMES / rate)
     segments, seg_meta = [], []
-    for j, ((start, stop), seg) in enumerate(zip(ds.segment_bounds(rate), ds.schedule, strict=True)):
+    bounds = ds.segment_bounds(rate)
+    for j, ((start, stop), seg) in enumerate(zip(bounds, ds.schedule, strict=True)):
         cfg = ds.controllers[seg.controller]
         ctrl = make_controller(cfg, system)
         segments.append(Segment(start, stop, ctrl, seg.drop_frames))
@@ -233,7 +233,11 @@ class _Progress:
     def __enter__(self) -> _Progress:
         if self.enabled:
             from rich.progress import (
-                BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn,
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeRemainingColumn,
             )
 
             self._bar = Progress(
