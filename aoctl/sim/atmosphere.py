@@ -78,6 +78,7 @@ class LayerStream:
             (self.P.T @ (functionals.T * RAD500_TO_NM)).T, dtype=np.float32
         )
         self.u = 0.0  # column shift at the previous frame's end
+        self._keep_from = -TIME_TAPS
         self._cache_j0 = 0
         self._cache = np.zeros((functionals.shape[0], 0), dtype=np.float32)
 
@@ -98,6 +99,7 @@ class LayerStream:
         a = TIME_TAPS
         ja = int(math.floor(u[0])) - a + 1
         jb = int(math.floor(u[-1])) + a + 1
+        self._keep_from = ja  # phase() may still need any column of this block
         A = self._functionals(ja, jb)
         out = np.empty((A.shape[0], u.size), dtype=np.float32)
         for t0 in range(0, u.size, sub):
@@ -115,13 +117,13 @@ class LayerStream:
         """
         if not exact:
             j = int(round(u))
-            self.screen.ensure(j + self.Lx, keep_from=j)
+            self.screen.ensure(j + self.Lx, keep_from=self._keep_from)
             return (self.P @ self.screen.columns(j, j + self.Lx).ravel()) * RAD500_TO_NM
         a = TIME_TAPS
         j0 = int(math.floor(u)) - a + 1
         w = lanczos(u - np.arange(j0, j0 + 2 * a), a)
         w /= w.sum()
-        self.screen.ensure(j0 + 2 * a + self.Lx, keep_from=j0)
+        self.screen.ensure(j0 + 2 * a + self.Lx, keep_from=self._keep_from)
         win = np.zeros((self.Lx, self.ny))
         for k in range(2 * a):
             win += w[k] * self.screen.columns(j0 + k, j0 + k + self.Lx)
