@@ -13,38 +13,74 @@ from typing import Protocol
 import numpy as np
 
 
-class CommandHistory:
-    """Ring buffer of the last ``capacity`` modal command vectors (newest last), no copies.
+class RingBuffer:
+    """The last ``capacity`` vectors pushed (newest last), readable as views without copies.
 
-    ``get(lag)`` is a view of c[t - lag] where c[t - 1] is the most recent push (lag 1).
+    Every row is written twice into a buffer of 2 x capacity rows, so any window of up to
+    ``capacity`` consecutive rows is one contiguous slice. ``get(lag)`` is x[t - lag] where
+    x[t - 1] is the most recent push (zeros before the first).
     """
 
-    def __init__(self, n_modes: int, capacity: int) -> None:
+    def __init__(self, width: int, capacity: int, dtype: type = np.float64) -> None:
         self.capacity = capacity
-        self._buf = np.zeros((2 * capacity, n_modes))
-        self._end = capacity  # one past the newest row in the mirrored buffer
+        self._buf = np.zeros((2 * capacity, width), dtype=dtype)
+        self._end = capacity  # one past the newest row, always in [capacity, 2 capacity]
         self.count = 0
 
-    def push(self, c: np.ndarray) -> None:
-        """Append the newest command (written twice so every window is contiguous)."""
+    def push(self, x: np.ndarray) -> None:
+        """Append one row."""
         i = self._end % self.capacity
-        self._buf[i] = c
-        self._buf[i + self.capacity] = c
+        self._buf[i] = x
+        self._buf[i + self.capacity] = x
         self._end = i + 1 + self.capacity
         self.count += 1
 
+    def extend(self, rows: np.ndarray) -> None:
+        """Append many rows at once (only the last ``capacity`` are kept)."""
+        rows = rows[-self.capacity :]
+        n = rows.shape[0]
+        i0 = self._end % self.capacity
+        first = min(n, self.capacity - i0)
+        for lo, hi, at in ((0, first, i0), (first, n, 0)):
+            if hi > lo:
+                self._buf[at : at + hi - lo] = rows[lo:hi]
+                self._buf[at + self.capacity : at + self.capacity + hi - lo] = rows[lo:hi]
+        self._end = (i0 + n - 1) % self.capacity + 1 + self.capacity
+        self.count += n
+
     def get(self, lag: int) -> np.ndarray:
-        """c[t - lag] for lag >= 1 (zeros before the first push)."""
+        """x[t - lag] for 1 <= lag <= capacity."""
         return self._buf[self._end - lag]
 
     def window(self, n: int) -> np.ndarray:
-        """The last ``n`` commands as an (n, n_modes) view, oldest first."""
+        """The last ``n`` rows as an (n, width) view, oldest first."""
         return self._buf[self._end - n : self._end]
 
     @property
     def latest(self) -> np.ndarray:
-        """The most recent command (c[t - 1])."""
+        """The most recent row."""
         return self.get(1)
+
+
+class LoopHistory:
+    """What the loop keeps for controllers: DM commands and WFS measurements, per frame.
+
+    Inside ``step(y_t)``: ``measurements.get(1)`` is y_t itself (zero-padded to all
+    modes), ``measurements.get(k)`` is y[t - k + 1] and ``commands.get(k)`` is c[t - k].
+    ``delay`` is the loop's (n0, w0, w1): frame t's WFS saw w0 c[t - n0] + w1 c[t - n0 - 1].
+    Pseudo-open-loop reconstruction with an integer lag L is w(t) = y_t + c[t - L], i.e.
+    ``measurements.get(1) + commands.get(L)``, without copies.
+    """
+
+    def __init__(self, n_modes: int, capacity: int, delay: tuple[int, float, float]) -> None:
+        self.commands = RingBuffer(n_modes, capacity)
+        self.measurements = RingBuffer(n_modes, capacity)
+        self.delay = delay
+
+    @property
+    def latest(self) -> np.ndarray:
+        """The command on the DM now."""
+        return self.commands.latest
 
 
 class Controller(Protocol):
@@ -53,7 +89,7 @@ class Controller(Protocol):
     name: str
     n_modes: int
 
-    def start(self, history: CommandHistory) -> None:
+    def start(self, history: LoopHistory) -> None:
         """Take over the loop; ``history.latest`` is the command on the DM now."""
         ...
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import CommandHistory
+from .base import LoopHistory
 from .config import IntegratorConfig
 
 
@@ -28,7 +28,7 @@ class LeakyIntegrator:
         self.n_modes_max = n_modes_max
         self.command_: np.ndarray | None = None
 
-    def start(self, history: CommandHistory) -> None:
+    def start(self, history: LoopHistory) -> None:
         """Continue from the command on the DM (bumpless transfer)."""
         self.command_ = np.array(history.latest, dtype=float)
 

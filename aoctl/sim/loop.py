@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-from ..control.base import CommandHistory, Controller
+from ..control.base import Controller, LoopHistory
 from .atmosphere import Atmosphere
 from .system import AOSystem
 from .telemetry import TelemetryBlock
@@ -72,7 +72,8 @@ class ClosedLoop:
         self.rec = recording or Recording()
         nm = system.n_modes_max
         self.n0, self.w0, self.w1 = system.delay_weights()
-        self.history = CommandHistory(nm, max(history_frames, self.n0 + 2))
+        self.history = LoopHistory(nm, max(history_frames, self.n0 + 2),
+                                   (self.n0, self.w0, self.w1))
         cov = system.noise_covariance(h_mag)
         self.noise_chol = (
             np.linalg.cholesky(cov + 1e-12 * np.trace(cov) / nm * np.eye(nm)).astype(np.float32)
@@ -128,7 +129,7 @@ class ClosedLoop:
         Y = np.zeros((T, nm))  # measured residual in the controlled modes (zero-padded)
         C = np.empty((T + n0 + 1, nm))  # commands c[start - n0 - 1 .. start + T - 1]
         for k in range(n0 + 1):
-            C[k] = self.history.get(n0 + 1 - k)
+            C[k] = self.history.commands.get(n0 + 1 - k)
         seg_of = np.empty(T, dtype=np.int16)
         dropped = np.zeros(T, dtype=bool)
         n_of = np.empty(T, dtype=np.int64)
@@ -151,16 +152,18 @@ class ClosedLoop:
 
     def _run_frames(self, ctrl: Controller, m, C, Y, lo: int, hi: int) -> None:
         """Generic path: one controller step per frame."""
-        n0, w0, w1, hist = self.n0, self.w0, self.w1, self.history
+        n0, w0, w1 = self.n0, self.w0, self.w1
+        cmds, meas = self.history.commands, self.history.measurements
         n = ctrl.n_modes
         A_n = self.system.reduction(n) if n < self.system.n_modes_max else None
         for j in range(lo, hi):
             e = m[j] - w0 * C[j + 1] - w1 * C[j]
             y = e if A_n is None else e[:n] + A_n @ e[n:]
-            c = ctrl.step(y)
-            hist.push(c)
-            C[n0 + 1 + j] = c
             Y[j, :n] = y
+            meas.push(Y[j])
+            c = ctrl.step(y)
+            cmds.push(c)
+            C[n0 + 1 + j] = c
 
     def _run_filter(self, ctrl, m, C, Y, lo: int, hi: int) -> None:
         """Block path for a modal linear controller A_i(z) c_i = b_i y_i: exact IIR per mode.
@@ -188,8 +191,8 @@ class ClosedLoop:
             u = m[lo:hi]
         C[new, :n] = _filter_groups(u, b[:n], acl[:n], past[:, :n])
         Y[lo:hi, :n] = u - w0 * C[lo + 1 : hi + 1, :n] - w1 * C[lo:hi, :n]
-        for row in C[new][-min(hi - lo, self.history.capacity):]:
-            self.history.push(row)
+        self.history.measurements.extend(Y[lo:hi])
+        self.history.commands.extend(C[new])
         ctrl.command_ = C[n0 + hi].copy()
 
     # -- telemetry ----------------------------------------------------------------------
