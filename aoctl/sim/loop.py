@@ -141,7 +141,7 @@ class ClosedLoop:
                 seg.controller.start(self.history)
             seg_of[lo:hi] = i
             n_of[lo:hi] = seg.controller.n_modes
-            dropped[lo : min(hi, seg.start + seg.drop_frames - start)] = True
+            dropped[lo : max(lo, min(hi, seg.start + seg.drop_frames - start))] = True
             if hasattr(seg.controller, "modal_filter"):
                 self._run_filter(seg.controller, m, C, Y, lo, hi)
             else:
