@@ -59,7 +59,8 @@ def test_smoke_plan_runs_to_a_complete_folder(plan: Path, tmp_path: Path):
 def test_same_plan_and_seed_give_the_same_numbers(tmp_path: Path):
     plan = str(ROOT / "experiments" / "smoke" / "smoke-switch.yaml")
     for _ in range(2):
-        assert aoctl("run", plan, "--out", str(tmp_path), "--no-progress", "--seed", "7").returncode == 0
+        res = aoctl("run", plan, "--out", str(tmp_path), "--no-progress", "--seed", "7")
+        assert res.returncode == 0, res.stderr
     a, b = run_dirs(tmp_path)
     with h5py.File(a / "telemetry.h5") as fa, h5py.File(b / "telemetry.h5") as fb:
         for name, g in fa["datasets"].items():
