@@ -134,3 +134,54 @@ def test_divergence_is_reported(keck):
     """An unstable loop (gain 1.9 at 1.7 frames of delay) raises instead of returning junk."""
     with pytest.raises(LoopDivergedError):
         _run(keck, [Segment(0, 4000, _integrator(keck, gain=1.9, leak=1.0))])
+
+
+class ZeroAtmosphere:
+    """No turbulence: isolates the loop (what the sensor sees is the DM and the reference)."""
+
+    def __init__(self, system):
+        self.system, self.r0_ref = system, 0.16
+
+    def next_block(self, T, phase_frames=None, exact=None):
+        from aoctl.sim.atmosphere import OpenLoopBlock
+
+        nm = self.system.n_modes_max
+        ol = OpenLoopBlock(np.zeros((2 * nm, T), np.float32), np.full(T, 0.16), np.ones(T))
+        frames = [] if phase_frames is None else phase_frames
+        return ol, {int(f): np.zeros(self.system.grid.n_points) for f in frames}
+
+
+def test_reference_slopes_offset_is_held_by_the_dm():
+    """With S_ref the loop converges to the DM shape that makes S = S_ref: c = -g r/(1-k+g)."""
+    system = build_system(SystemConfig(), 30.0)
+    ref = np.zeros(system.n_modes_max)
+    ref[5] = 50.0
+    loop = ClosedLoop(system, ZeroAtmosphere(system), 8.0, np.random.default_rng(0),
+                      Recording(1, 0), reference=ref)
+    system.cfg.wfs.noise = False
+    ctrl = _integrator(system, gain=0.4, leak=0.99)
+    loop.noise_chol = None
+    blocks = list(loop.run([Segment(0, 2000, ctrl)]))
+    c_final = np.linalg.pinv(system.basis.commands) @ blocks[-1].commands[-1]
+    g = system.modal_gains(300, 0.4, 1.0, 0.4, 5.0)[5]
+    assert c_final[5] == pytest.approx(-g * 50.0 / (1 - 0.99 + g), rel=1e-6)
+
+
+def test_stroke_limit_clips_every_actuator(keck):
+    system = build_system(SystemConfig(dm={"stroke_nm": 150.0}), 30.0)
+    blocks, _ = _run(system, [Segment(0, 1500, _integrator(system))])
+    cmds = np.concatenate([b.commands for b in blocks])
+    # clipped in actuator space, then projected back on the DM's KL modes (piston and the
+    # unseen directions drop out), so the bound holds to the size of that projection
+    assert np.abs(cmds).max() <= 150.0 * 1.01
+    assert np.abs(cmds).max() > 140.0  # the limit is reached: r0 = 16 cm needs more stroke
+
+
+def test_opd_sink_receives_residual_only_when_asked(keck):
+    got = []
+    rng = np.random.default_rng(2)
+    loop = ClosedLoop(keck, _atm(keck, 2), 8.0, rng, Recording(0, 0), opd_every=250,
+                      opd_sink=lambda f, opd: got.append((f, opd.copy())))
+    list(loop.run([Segment(0, 1000, _integrator(keck))], block_frames=500))
+    assert [f for f, _ in got] == [0, 250, 500, 750]
+    assert all(opd.shape == (keck.grid.n_points,) and np.isfinite(opd).all() for _, opd in got)

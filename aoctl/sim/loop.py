@@ -65,7 +65,14 @@ class ClosedLoop:
     def __init__(
         self, system: AOSystem, atmosphere: Atmosphere, h_mag: float, rng: np.random.Generator,
         recording: Recording | None = None, history_frames: int = 64,
+        reference: np.ndarray | None = None,
+        opd_every: int = 0, opd_sink: Callable[[int, np.ndarray], None] | None = None,
     ) -> None:
+        """``reference``: CM x S_ref in modal coordinates [nm] (the NCPA slot; zero default).
+
+        ``opd_sink(frame, opd_nm)`` receives the residual OPD on the grid points every
+        ``opd_every`` frames (for a science camera); nothing is computed when it is unset.
+        """
         self.system = system
         self.atm = atmosphere
         self.rng = rng
@@ -81,6 +88,14 @@ class ClosedLoop:
         )
         self._fit_var: float | None = None
         self._unres = system.unresolved_variance_nm2(atmosphere.r0_ref)
+        self.reference = None if reference is None else np.asarray(reference, float)
+        self.opd_every = opd_every if opd_sink is not None else 0
+        self.opd_sink = opd_sink
+        stroke = system.cfg.dm.stroke_nm
+        self._stroke = stroke
+        if stroke is not None:  # actuator space <-> modes, for clipping the commands
+            self._to_act = system.basis.commands
+            self._to_modes = np.linalg.pinv(system.basis.commands)
 
     def settle(self, controller: Controller, n_frames: int) -> None:
         """Close the loop for ``n_frames`` before the dataset starts (not recorded).
@@ -118,12 +133,16 @@ class ClosedLoop:
         frames = start + np.arange(T)
         fit_rel = np.nonzero(frames % sysm.cfg.fitting_sample_every == 0)[0]
         map_rel = np.nonzero(frames % self.rec.map_every == 0)[0] if self.rec.map_every else []
-        want = np.union1d(fit_rel, map_rel).astype(int)
-        ol, phases = self.atm.next_block(T, want, exact=np.isin(want, map_rel))
+        opd_rel = np.nonzero(frames % self.opd_every == 0)[0] if self.opd_every else []
+        exact_rel = np.union1d(map_rel, opd_rel)
+        want = np.union1d(fit_rel, exact_rel).astype(int)
+        ol, phases = self.atm.next_block(T, want, exact=np.isin(want, exact_rel))
         m = ol.values[:nm]
         if self.noise_chol is not None:
             m = m + self.noise_chol @ self.rng.standard_normal((nm, T), dtype=np.float32)
         m = np.ascontiguousarray(m.T, dtype=np.float64)  # (T, nm)
+        if self.reference is not None:  # y = CM (S - S_ref)
+            m -= self.reference
         a = np.ascontiguousarray(ol.values[nm:].T, dtype=np.float64)
 
         Y = np.zeros((T, nm))  # measured residual in the controlled modes (zero-padded)
@@ -142,12 +161,16 @@ class ClosedLoop:
             seg_of[lo:hi] = i
             n_of[lo:hi] = seg.controller.n_modes
             dropped[lo : max(lo, min(hi, seg.start + seg.drop_frames - start))] = True
-            if hasattr(seg.controller, "modal_filter"):
+            if hasattr(seg.controller, "modal_filter") and self._stroke is None:
                 self._run_filter(seg.controller, m, C, Y, lo, hi)
             else:
                 self._run_frames(seg.controller, m, C, Y, lo, hi)
         if not np.all(np.isfinite(C)) or np.abs(C).max() > DIVERGED_NM:
             raise LoopDivergedError(f"DM commands diverged in frames {start}..{start + T - 1}")
+        if self.opd_every:
+            for j in opd_rel:
+                cmd = self.w0 * C[1 + j] + self.w1 * C[j]
+                self.opd_sink(int(frames[j]), phases[int(j)] - self.system.dm_shape(cmd))
         return self._telemetry(frames, a, Y, C, n_of, seg_of, dropped, ol, phases)
 
     def _run_frames(self, ctrl: Controller, m, C, Y, lo: int, hi: int) -> None:
@@ -162,6 +185,11 @@ class ClosedLoop:
             Y[j, :n] = y
             meas.push(Y[j])
             c = ctrl.step(y)
+            if self._stroke is not None:
+                # the DM saturates: clip in actuator space, back to the KL modes (piston and
+                # unseen directions drop out); the controller keeps the clipped value
+                act = np.clip(self._to_act @ c, -self._stroke, self._stroke)
+                c[:] = self._to_modes @ act
             cmds.push(c)
             C[n0 + 1 + j] = c
 
