@@ -268,22 +268,29 @@ class ClosedLoop:
         return blk
 
     def _fitting_series(self, frames: np.ndarray, phases: dict[int, np.ndarray]) -> np.ndarray:
-        """Fitting error [nm^2] per frame: exact at sample frames, held in between."""
+        """Fitting error [nm^2] per frame: exact at sample frames, held in between.
+
+        Fitting error = piston-removed phase variance over the pupil minus its part in the
+        DM space (the squared norm of its KL coefficients).
+        """
         sysm, nm = self.system, self.system.n_modes_max
         every = sysm.cfg.fitting_sample_every
-        inside = sysm.grid.in_pupil
-        w_true = sysm.functionals[nm:]
-        fit = np.empty(frames.size)
         samples = [j for j in sorted(phases) if frames[j] % every == 0]
+        fit = np.empty(frames.size)
         held = self._fit_var
-        last = 0
-        for j in samples:
-            ph = phases[j]
-            p = ph[inside] - ph[inside].mean()
-            value = max(0.0, float(np.mean(p**2) - np.sum((w_true @ ph) ** 2)))
-            fit[last:j] = value if held is None else held
-            held, last = value, j
-        fit[last:] = held if held is not None else 0.0
+        if samples:
+            inside = sysm.grid.in_pupil
+            P = np.stack([phases[j] for j in samples], axis=1)  # (n_points, k)
+            Pin = P[inside] - P[inside].mean(axis=0)
+            kl = sysm.functionals[nm:] @ P
+            values = np.maximum(0.0, np.mean(Pin**2, axis=0) - np.sum(kl**2, axis=0))
+            last = 0
+            for j, value in zip(samples, values, strict=True):
+                fit[last:j] = value if held is None else held
+                held, last = float(value), j
+            fit[last:] = held
+        else:
+            fit[:] = held if held is not None else 0.0
         self._fit_var = held
         return fit
 
