@@ -52,7 +52,7 @@ def read_attrs(attrs: Any) -> dict[str, Any]:
     for key, value in attrs.items():
         if key == JSON_KEYS_ATTR:
             continue
-        value = _plain(value)
+        value = plain(value)
         out[key] = json.loads(value) if key in json_keys else value
     return out
 
@@ -60,10 +60,11 @@ def read_attrs(attrs: Any) -> dict[str, Any]:
 def _json_keys(attrs: Any) -> list[str]:
     if JSON_KEYS_ATTR not in attrs:
         return []
-    return list(json.loads(_plain(attrs[JSON_KEYS_ATTR])))
+    return list(json.loads(plain(attrs[JSON_KEYS_ATTR])))
 
 
-def _plain(value: Any) -> Any:
+def plain(value: Any) -> Any:
+    """A value read from HDF5 as a plain Python value (bytes decoded, numpy scalars unwrapped)."""
     if isinstance(value, bytes):
         return value.decode()
     if isinstance(value, np.generic):

@@ -17,7 +17,7 @@ import numpy as np
 
 from aoctl.record._attrs import to_json, write_attrs
 from aoctl.record.segments import normalise_segments
-from aoctl.record.status import RUNNING, check_status
+from aoctl.record.status import RUNNING, check_status, status_for_exit
 from aoctl.sim.telemetry import SERIES_UNITS, TelemetryBlock
 
 FORMAT = "aoctl-telemetry"
@@ -131,12 +131,7 @@ class HDF5Recorder:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        if exc_type is None:
-            self.close("complete")
-        elif issubclass(exc_type, KeyboardInterrupt):
-            self.close("incomplete")
-        else:
-            self.close("failed")
+        self.close(status_for_exit(exc_type))
 
     # -- helpers ---------------------------------------------------------------------
     def _require_file(self) -> h5py.File:

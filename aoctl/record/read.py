@@ -13,6 +13,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from aoctl.record._attrs import plain as _plain
 from aoctl.record._attrs import read_attrs
 from aoctl.record.hdf5 import FRAME_FIELDS
 from aoctl.sim.telemetry import SERIES_UNITS
@@ -89,11 +90,3 @@ def _rows(g: h5py.Group, frame_key: str, keys: tuple[str, ...], last: int) -> li
     for k in keys:
         out.append(g[k][:keep] if k in g else np.zeros((0, 0), np.float32))
     return out
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, bytes):
-        return value.decode()
-    if isinstance(value, np.generic):
-        return value.item()
-    return value

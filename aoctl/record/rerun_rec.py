@@ -19,7 +19,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from aoctl.record.segments import normalise_segments
-from aoctl.record.status import RUNNING, check_status
+from aoctl.record.status import RUNNING, check_status, status_for_exit
 from aoctl.sim.telemetry import TelemetryBlock
 
 APPLICATION_ID = "aoctl"
@@ -141,10 +141,7 @@ class RerunRecorder:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        if exc_type is None:
-            self.close("complete")
-        else:
-            self.close("incomplete" if issubclass(exc_type, KeyboardInterrupt) else "failed")
+        self.close(status_for_exit(exc_type))
 
     # -- helpers ---------------------------------------------------------------------
     def _log_switches(

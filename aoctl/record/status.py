@@ -11,6 +11,13 @@ RUNNING = "running"
 END_STATUSES = ("complete", "incomplete", "failed")
 
 
+def status_for_exit(exc_type: type[BaseException] | None) -> str:
+    """The end status a recorder used as a context manager closes with."""
+    if exc_type is None:
+        return "complete"
+    return "incomplete" if issubclass(exc_type, KeyboardInterrupt) else "failed"
+
+
 def check_status(status: str) -> str:
     """``status`` if it is one of ``END_STATUSES``, else a ``ValueError``."""
     if status not in END_STATUSES:
