@@ -7,7 +7,9 @@ For each layer those functionals are evaluated on its extruded screen at whole-c
 shifts in one matrix product per block, and brought to every frame by band-limited
 (Lanczos, 8 lobes) interpolation along the wind. Since the screen is a sampled random
 field, interpolating the functionals is the same as shifting the screen by a fraction of a
-pixel with a windowed sinc: no smearing, unlike bilinear shifts.
+pixel with a windowed sinc: at a half-pixel shift the structure function at one pixel is
+3.8 % low along the wind (what the kernel's response predicts), against ~25 % for a
+bilinear shift.
 
 The layer frame has its x axis along the wind; the pupil's phase points are mapped into it
 once by a separable Lanczos-3 interpolation (exact for winds along the grid axes).

@@ -17,8 +17,9 @@ True residuals: over exposure j the DM shows c[j - n0] for a fraction w0 of the 
 and c[j - n0 - 1] for w1, so the frame-averaged residual variance in the DM space is
 w0 |a(j) - c[j - n0]|^2 + w1 |a(j) - c[j - n0 - 1]|^2 (a: true KL coefficients).
 The whole-pupil residual adds the fitting error (exact, from the full phase, every
-``fitting_sample_every`` frames and held in between) and the variance beyond the grid's
-Nyquist frequency (analytic).
+``fitting_sample_every`` frames and held in between). The screens are exact point samples
+of the full-band von Karman field, so power beyond the grid's Nyquist frequency is already
+in the samples (aliased into the grid's band) and is not added again.
 """
 
 from __future__ import annotations
@@ -87,7 +88,6 @@ class ClosedLoop:
             if np.any(cov) else None
         )
         self._fit_var: float | None = None
-        self._unres = system.unresolved_variance_nm2(atmosphere.r0_ref)
         self.reference = None if reference is None else np.asarray(reference, float)
         self.opd_every = opd_every if opd_sink is not None else 0
         self.opd_sink = opd_sink
@@ -234,14 +234,13 @@ class ClosedLoop:
         var_ctrl = cum[np.arange(T), n_of - 1]
         var_dm = cum[:, -1]
         fit = self._fitting_series(frames, phases)
-        unres = self._unres * ol.amplitude**2
         blk = TelemetryBlock(
             frame=frames.astype(np.int64), time_s=frames / sysm.cfg.frame_rate_hz,
             series={
                 "wfs_rms_nm": np.sqrt(np.sum(Y**2, axis=1)).astype(np.float32),
                 "true_rms_controlled_nm": np.sqrt(var_ctrl).astype(np.float32),
                 "true_rms_dm_nm": np.sqrt(var_dm).astype(np.float32),
-                "true_rms_pupil_nm": np.sqrt(var_dm + fit + unres).astype(np.float32),
+                "true_rms_pupil_nm": np.sqrt(var_dm + fit).astype(np.float32),
                 "r0_m": ol.r0.astype(np.float32),
             },
             segment=seg_of, dropped=dropped,

@@ -53,8 +53,13 @@ class AOSystem:
 
     @property
     def area_m2(self) -> float:
-        """Collecting area of the pupil [m^2]."""
-        return self.grid.n_pupil * self.grid.pitch**2
+        """Collecting area of the pupil [m^2]: the valid WFS pixels (74.25 m^2 at Keck).
+
+        (Counting phase points instead would overestimate it by the pupil's edge points and
+        make it depend on the grid's oversampling.)
+        """
+        d = self.cfg.diameter_m / self.cfg.wfs.pixels_across
+        return self.grid.valid_pixels.shape[0] * d**2
 
     @cached_property
     def functionals(self) -> np.ndarray:
@@ -89,7 +94,12 @@ class AOSystem:
         return gain * np.where(f < cof_lod, lo_gain, ho_gain)
 
     def unresolved_variance_nm2(self, r0: float) -> float:
-        """Phase variance beyond the grid's Nyquist frequency [nm^2]: added to the pupil RMS."""
+        """Von Karman variance beyond the grid's Nyquist frequency [nm^2].
+
+        Not to be added to residuals measured on the screens: their points are exact point
+        samples of the full-band field, so that power is already there (aliased into the
+        grid's band). Useful only to say how much of the spectrum the grid cannot resolve.
+        """
         return variance_beyond_square(0.5 / self.grid.pitch, r0, self.L0) * RAD500_TO_NM**2
 
     def delay_weights(self) -> tuple[int, float, float]:
