@@ -26,6 +26,7 @@ from . import __version__
 from .control.integrator import LeakyIntegrator
 from .plan import LoadedPlan, PlanError
 from .plan.schema import Dataset, Plan
+from .science import ScienceSession, exposure_problems
 from .sim.atmosphere import Atmosphere
 from .sim.loop import ClosedLoop, LoopDivergedError, Recording, Segment
 from .sim.system import AOSystem, build_system
@@ -44,12 +45,43 @@ class RunResult:
     summary: dict[str, Any]
 
 
-def make_controller(cfg: Any, system: AOSystem):
-    """A controller object for a validated controller config (dispatch on ``kind``)."""
+def make_controller(cfg: Any, system: AOSystem, previous_segment_frames: int = 0):
+    """A controller object for a validated controller config (dispatch on ``kind``).
+
+    ``previous_segment_frames``: length of the segment before this one, the training
+    length of a predictor with ``train: previous_segment``.
+    """
     if cfg.kind == "integrator":
         gains = system.modal_gains(cfg.modes, cfg.gain, cfg.lo_gain, cfg.ho_gain, cfg.cof_lod)
         return LeakyIntegrator(cfg, gains, system.n_modes_max)
+    if cfg.kind in ("eof", "rlmmse"):
+        from .control.eof import EOFController, neighbourhoods
+        from .control.rlmmse import RLMMSEController
+
+        gains = system.modal_gains(cfg.modes, cfg.gain, cfg.lo_gain, cfg.ho_gain, cfg.cof_lod)
+        bg = system.modal_gains(cfg.modes, cfg.background_gain, cfg.lo_gain, cfg.ho_gain,
+                                cfg.cof_lod)
+        train = cfg.training_frames(previous_segment_frames)
+        if cfg.kind == "rlmmse":
+            return RLMMSEController(cfg, gains, bg, system.n_modes_max, train)
+        to_act = hoods = None
+        if cfg.neighbourhood_pitch is not None:
+            to_act = system.basis.commands[:, : cfg.modes]
+            hoods = neighbourhoods(system.dm.positions, system.dm.pitch, cfg.neighbourhood_pitch)
+        return EOFController(cfg, gains, bg, system.n_modes_max, train, to_act, hoods)
     raise PlanError(f"controller kind {cfg.kind!r} is not available")  # pragma: no cover
+
+
+def history_frames(ds: Dataset, rate: float) -> int:
+    """Loop history a dataset's controllers read (the longest training length and more)."""
+    need = 64
+    bounds = ds.segment_bounds(rate)
+    for j, seg in enumerate(ds.schedule):
+        cfg = ds.controllers[seg.controller]
+        if hasattr(cfg, "history_frames"):
+            prev = bounds[j - 1][1] - bounds[j - 1][0] if j else 0
+            need = max(need, cfg.history_frames(prev))
+    return need
 
 
 def check_against_system(plan: Plan, system: AOSystem) -> None:
@@ -63,6 +95,13 @@ def check_against_system(plan: Plan, system: AOSystem) -> None:
                     f"datasets.{i}.controllers.{name}.modes: more modes than this DM has KL modes "
                     f"(got {modes}; allowed 1..{system.n_modes_max})"
                 )
+        first = ds.controllers[ds.schedule[0].controller]
+        if getattr(first, "kind", "") == "eof" and first.train == "previous_segment":
+            problems.append(
+                f"datasets.{i}.schedule.0.controller: an EOF predictor trained on the previous "
+                f"segment cannot run first (got {ds.schedule[0].controller!r}; allowed: "
+                "train: last_frames, or an earlier segment to train on)"
+            )
     if problems:
         raise PlanError("\n".join(problems))
 
@@ -119,6 +158,12 @@ def run_plan(
     plan = loaded.plan if seed is None else loaded.plan.model_copy(update={"seed": seed})
     system = build_system(plan.system, plan.atmosphere.L0_m)
     check_against_system(plan, system)
+    problems = exposure_problems(plan)
+    if problems:
+        raise PlanError("\n".join(
+            f"{'.'.join(str(p) for p in loc)}: {msg} (got {value!r})"
+            for loc, msg, value in problems
+        ))
     run_dir = new_run_dir(Path(out_root), plan.name)
     (run_dir / "plan.yaml").write_text(loaded.source_text)
     resolved = dict(loaded.resolved, seed=plan.seed)
@@ -137,12 +182,14 @@ def run_plan(
             run_dir / "recording.rrd", new_recording_id(run_dir.name), run_dir.name
         ))
     flag = _StopFlag()
+    science_results: dict[str, Any] = {}
     status, message = "complete", ""
     ui = _Progress(progress, plan)
     with _stop_on_signals(flag), ui:
         try:
             for i, (ds, t0) in enumerate(zip(plan.datasets, plan.night_times(), strict=True)):
-                ds_status = _run_dataset(plan, i, ds, t0, system, recorders, flag, ui)
+                ds_status = _run_dataset(plan, i, ds, t0, system, recorders, flag, ui,
+                                         science_results)
                 if ds_status != "complete":
                     status = ds_status
                     break
@@ -155,18 +202,19 @@ def run_plan(
                 status = "incomplete"
             for r in recorders:
                 r.close(status)
-    summary = _summarise(run_dir, plan, status, message)
+    summary = _summarise(run_dir, plan, status, message, science_results)
     return RunResult(run_dir, status, summary)
 
 
 def _run_dataset(
     plan: Plan, index: int, ds: Dataset, night_time_s: float, system: AOSystem,
     recorders: list[Any], flag: _StopFlag, ui: _Progress,
+    science_results: dict[str, Any],
 ) -> str:
     rate = plan.system.frame_rate_hz
     n_frames = ds.n_frames(rate)
     seq = np.random.SeedSequence([plan.seed, index])
-    atm_rng, noise_rng = (np.random.default_rng(s) for s in seq.spawn(2))
+    atm_rng, noise_rng, sci_rng = (np.random.default_rng(s) for s in seq.spawn(3))
     atm = Atmosphere(plan.atmosphere, system.grid.xy, system.grid.pitch,
                      system.functionals.astype(np.float32), rate, atm_rng,
                      night_time_s - SETTLE_FRAMES / rate)
@@ -174,7 +222,7 @@ def _run_dataset(
     bounds = ds.segment_bounds(rate)
     for j, ((start, stop), seg) in enumerate(zip(bounds, ds.schedule, strict=True)):
         cfg = ds.controllers[seg.controller]
-        ctrl = make_controller(cfg, system)
+        ctrl = make_controller(cfg, system, bounds[j - 1][1] - bounds[j - 1][0] if j else 0)
         segments.append(Segment(start, stop, ctrl, seg.drop_frames))
         seg_meta.append({
             "index": j, "label": seg.label or seg.controller, "controller": seg.controller,
@@ -186,29 +234,51 @@ def _run_dataset(
              "n_actuators": system.dm.n_actuators, "delay_frames": plan.system.delay_frames}
     for r in recorders:
         r.begin_dataset(ds.name, attrs, n_frames, seg_meta)
+    science = ScienceSession.for_dataset(plan, index, system, sci_rng)
     loop = ClosedLoop(system, atm, plan.target.h_mag, noise_rng,
-                      Recording(plan.record.command_every, plan.record.map_every))
+                      Recording(plan.record.command_every, plan.record.map_every),
+                      history_frames=history_frames(ds, rate), **science.loop_hooks())
     loop.settle(segments[0].controller, SETTLE_FRAMES)
+    science.reset()  # the settling frames are not part of the dataset
     ui.start_dataset(ds.name, n_frames)
     written = 0
     for block in loop.run(segments, should_stop=flag):
         for r in recorders:
             r.write(block)
+        _write_exposures(science.pop_images(), recorders, rate)
         written += block.n
         ui.advance(block.n, seg_meta[int(block.segment[-1])]["label"])
     status = "complete" if written == n_frames else "incomplete"
+    results = science.results()
+    if results is not None:
+        science_results[ds.name] = results
+        for r in recorders:
+            r.write_attrs({"science": results.to_dict()})
     for r in recorders:
         r.end_dataset(status)
     return status
 
 
-def _summarise(run_dir: Path, plan: Plan, status: str, message: str) -> dict[str, Any]:
+def _write_exposures(images: list, recorders: list[Any], rate: float) -> None:
+    """Coronagraphic exposures to the records (HDF5 and rerun playback)."""
+    if not images:
+        return
+    frames = np.array([f for f, _, _ in images], dtype=np.int64)
+    stack = np.stack([img for _, img, _ in images]).astype(np.float32)
+    for r in recorders:
+        r.write_exposures(frames, stack, rate)
+
+
+def _summarise(
+    run_dir: Path, plan: Plan, status: str, message: str, science: dict[str, Any],
+) -> dict[str, Any]:
     from .figures import plot_rms_pdfs, plot_rms_timeseries
     from .metrics.stats import ratio_rows
     from .metrics.summary import build_summary, write_summary
 
     h5 = run_dir / "telemetry.h5"
     rows = ratio_rows(h5)
+    _add_intervals(rows, h5, plan, science, run_dir)
     extra = {"message": message} if message else None
     summary = build_summary(plan.name, status, plan.seed, rows, extra)
     write_summary(run_dir, summary)
@@ -218,6 +288,39 @@ def _summarise(run_dir: Path, plan: Plan, status: str, message: str) -> dict[str
     except ValueError:  # nothing recorded yet (interrupted in the first block)
         pass
     return summary
+
+
+def _add_intervals(
+    rows: list[dict[str, Any]], h5: Path, plan: Plan, science: dict[str, Any], run_dir: Path,
+) -> None:
+    """Bootstrap intervals of the RMS ratios, and the contrast columns where imaged."""
+    from .record.read import read_dataset
+    from .science import contrast_rows, ratio_intervals
+
+    rng = np.random.default_rng(np.random.SeedSequence([plan.seed, 7]))
+    cache: dict[str, dict] = {}
+    for row in rows:
+        name = row["dataset"]
+        data = cache.setdefault(name, read_dataset(h5, name, maps=False))
+        kept = ~data["dropped"]
+        rms = data["series"]["wfs_rms_nm"]
+        ref = rms[kept & (data["segment"] == row["reference_index"])]
+        seg = rms[kept & (data["segment"] == row["segment_index"])]
+        if ref.size > 8 and seg.size > 8:
+            row.update(ratio_intervals(ref, seg, rng, n_boot=500))
+    for name, results in science.items():
+        from .science.figures import plot_contrast_curves, plot_contrast_gain
+
+        pairs = [(r["reference_index"], r["segment_index"]) for r in rows if r["dataset"] == name]
+        by_pair = {(c["reference_index"], c["segment_index"]): c
+                   for c in contrast_rows(results, pairs, rng, n_boot=500)}
+        for row in rows:
+            c = by_pair.get((row["reference_index"], row["segment_index"]))
+            if row["dataset"] == name and c is not None:
+                row.update({k: v for k, v in c.items() if k not in row or k.startswith("contrast")})
+        plot_contrast_curves(results, run_dir / f"contrast_curves_{name}.png")
+        if pairs:
+            plot_contrast_gain(results, pairs, run_dir / f"contrast_gain_{name}.png", rng)
 
 
 class _Progress:

@@ -142,7 +142,7 @@ def test_validate_full_prints_every_field() -> None:
     assert result.exit_code == 0
     printed = yaml.safe_load(result.stdout)
     assert printed["datasets"][0]["controllers"]["integrator-g02"]["leak"] == 0.99
-    assert printed["science"] == {"enabled": False}
+    assert printed["science"]["enabled"] is False
 
 
 def test_schema_prints_json() -> None:

@@ -41,15 +41,26 @@ def test_smoke_plan_runs_to_a_complete_folder(plan: Path, tmp_path: Path):
     summary = json.loads((run / "summary.json").read_text())
     assert summary["status"] == "complete"
     assert summary["datasets"], "a smoke plan compares at least one pair of segments"
+    imaging = "science" in plan.stem
     for entry in summary["datasets"]:
         assert np.isfinite(entry["median_ratio"]) and np.isfinite(entry["std_ratio"])
-        assert entry["contrast_ratio_3lod"] is None  # the science camera comes later
+        lo, hi = entry["median_ratio_ci"]
+        assert lo <= entry["median_ratio"] <= hi
+        if imaging:  # the contrast column of Table 1, with its interval, and the figures
+            assert np.isfinite(entry["contrast_ratio_3lod"])
+            assert len(entry["contrast_ratio_3lod_ci"]) == 2
+            assert (run / f"contrast_curves_{entry['name']}.png").is_file()
+            assert (run / f"contrast_gain_{entry['name']}.png").is_file()
+        else:
+            assert entry["contrast_ratio_3lod"] is None
     with h5py.File(run / "telemetry.h5", "r") as f:
         assert f.attrs["status"] == "complete"
         for g in f["datasets"].values():
             assert g.attrs["frames_written"] == g.attrs["n_frames"] == g["wfs_rms_nm"].shape[0]
             rms = g["wfs_rms_nm"][:]
             assert np.all(np.isfinite(rms)) and 0 < np.median(rms) < 1000  # nm, closed loop
+            if imaging:
+                assert g["exposures"].shape[0] == g["exposure_frame"].shape[0] > 0
     if shutil.which("rerun"):
         verify = subprocess.run(["rerun", "rrd", "verify", str(run / "recording.rrd")],
                                 capture_output=True, text=True, timeout=120)

@@ -92,6 +92,15 @@ def fmt(value: Any, digits: int = 2) -> str:
     return str(value)
 
 
+def fmt_ci(entry: Mapping[str, Any], key: str) -> str:
+    """A ratio with its interval when the entry has one: ``1.17 [1.09, 1.25]``."""
+    ci = entry.get(f"{key}_ci")
+    text = fmt(entry.get(key))
+    if isinstance(ci, (list, tuple)) and len(ci) == 2 and all(v is not None for v in ci):
+        text += f" [{fmt(float(ci[0]))}, {fmt(float(ci[1]))}]"
+    return text
+
+
 def render_markdown(summary: Mapping[str, Any]) -> str:
     """``summary.md``: the paper's Table 1 shape, then per-segment statistics in nm."""
     datasets = summary["datasets"]
@@ -107,9 +116,21 @@ def render_markdown(summary: Mapping[str, Any]) -> str:
     body = []
     for e in datasets:
         settings = table1_settings(e.get("settings") or {})
-        body.append([pair_name(e, datasets), fmt(e["median_ratio"]), fmt(e["std_ratio"]),
-                     fmt(e["contrast_ratio_3lod"]), *(fmt(settings[c], 3) for c in settings)])
+        body.append([pair_name(e, datasets), fmt_ci(e, "median_ratio"), fmt_ci(e, "std_ratio"),
+                     fmt_ci(e, "contrast_ratio_3lod"), *(fmt(settings[c], 3) for c in settings)])
     lines += _md_table(head, body)
+    lines += ["", "Intervals (brackets): 95 % moving-block bootstrap, blocks from the series' "
+              "autocorrelation (frames for RMS, exposures for contrast)."]
+    if any(e.get("contrast_ratio_4lod") is not None for e in datasets):
+        lines += ["", "## Contrast gain at 3-6 lambda/D", ""]
+        head = ["Dataset", *(f"{r} lambda/D" for r in (3, 4, 5, 6)), "Exposures ref/seg",
+                "Strehl ref/seg"]
+        body = [[pair_name(e, datasets),
+                 *(fmt_ci(e, f"contrast_ratio_{r}lod") for r in (3, 4, 5, 6)),
+                 f"{fmt(e.get('exposures_ref'))}/{fmt(e.get('exposures_seg'))}",
+                 f"{fmt(e.get('strehl_ref'), 3)}/{fmt(e.get('strehl_seg'), 3)}"]
+                for e in datasets]
+        lines += _md_table(head, body)
     lines += ["", "## Per-segment statistics (nm)", ""]
     head = ["Dataset", "Reference", "Segment", "Median ref", "Median seg", "Std ref", "Std seg",
             "Frames ref", "Frames seg", "True median ref", "True median seg",

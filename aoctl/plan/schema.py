@@ -24,13 +24,13 @@ from pydantic import (
     model_validator,
 )
 
-from aoctl.control.config import IntegratorConfig
+from aoctl.control.config import EOFConfig, IntegratorConfig, RLMMSEConfig
 from aoctl.plan.problems import Loc, PlanProblems, dotted
 from aoctl.sim.config import AtmosphereConfig, SystemConfig, TargetConfig
 
 #: Every controller configuration a schedule can switch to. Later controllers (EOF,
 #: RLMMSE, ...) are added to this tuple, and nowhere else.
-CONTROLLER_CONFIGS: tuple[type[BaseModel], ...] = (IntegratorConfig,)
+CONTROLLER_CONFIGS: tuple[type[BaseModel], ...] = (IntegratorConfig, EOFConfig, RLMMSEConfig)
 
 ControllerConfig = Annotated[Union[CONTROLLER_CONFIGS], Field(discriminator="kind")]  # noqa: UP007
 
@@ -81,9 +81,62 @@ class RecordConfig(PlanModel):
 
 
 class ScienceConfig(PlanModel):
-    """The science camera (reserved: a later issue adds the coronagraph and exposures)."""
+    """The science camera: NIRC2-like vortex coronagraph imaging (docs/science.md).
+
+    ``enabled`` switches it on; off, it costs nothing (the loop makes no residual maps).
+    Separations and image sizes are in lambda/D at the science wavelength, D = 10 m.
+    """
 
     enabled: bool = False
+    band: str = Field("Lp", pattern=r"^(K|Lp)$",
+                      description="NIRC2 vortex band: K (2.2 um) or Lp (L', 3.78 um)")
+    wavelength_nm: float | None = Field(None, ge=1000, le=6000,
+                                        description="override the band's central wavelength")
+    every_frames: int | None = Field(
+        None, ge=1, le=10000,
+        description="loop frames between instantaneous images (default: from the fastest "
+        "wind, floor(f D / (2 v contrast_max_lod)), at most one coadd)")
+    exposure_s: float = Field(0.3, gt=0, le=60, description="integration time of one coadd [s]")
+    coadds: int = Field(90, ge=1, le=1000, description="coadds per exposure (paper: 90 x 0.3 s)")
+    align: str = Field("dataset", pattern=r"^(dataset|segment)$",
+                       description="exposures back to back from the dataset start (as at "
+                       "Keck) or restarted after each segment's dropped frames")
+    pixels_per_lod: float = Field(3.0, ge=2.0, le=8.0, description="detector sampling")
+    fov_lod: float = Field(11.0, ge=4.0, lt=20.0, description="image half-width [lambda/D]")
+    lyot_outer: float | None = Field(
+        None, gt=0.3, le=1.0, description="Lyot stop outer diameter / D (default 0.90; "
+        "keck_segmented: 0.95 x the inscribed circle = 0.90)")
+    lyot_inner: float | None = Field(
+        None, ge=0.0, lt=0.9,
+        description="Lyot stop central obscuration / D (default: pupil obscuration + 0.06)")
+    ncpa_rms_nm: float = Field(0.0, ge=0, le=500, description="static NCPA, RMS over the pupil")
+    ncpa_psd_exponent: float = Field(2.0, ge=0, le=4, description="NCPA PSD ~ f^-exponent")
+    ncpa_seed: int = Field(0, ge=0, description="the NCPA map is the instrument's: one per run")
+    photon_noise: bool = False
+    sky_background: bool = False
+    read_noise: bool = False
+    star_mag: float | None = Field(
+        None, ge=-2, le=20, description="science-band magnitude (default: target H, colour 0)")
+    throughput: float = Field(0.3, gt=0, le=1, description="telescope + AO + NIRC2 + QE")
+    sky_mag_arcsec2: float | None = Field(
+        None, ge=-5, le=25, description="sky [mag/arcsec^2] (default K 13.0, L' 3.5)")
+    read_noise_e: float = Field(56.0, ge=0, le=1000, description="per NIRC2 pixel per read")
+    contrast_min_lod: float = Field(1.0, ge=0.5, le=10)
+    contrast_max_lod: float = Field(10.0, ge=1.0, le=19)
+    contrast_step_lod: float = Field(0.25, gt=0, le=2)
+    sigma: float = Field(5.0, gt=0, le=10, description="detection threshold, Gaussian sigmas")
+
+    @model_validator(mode="after")
+    def _check_separations(self) -> ScienceConfig:
+        if self.contrast_min_lod >= self.contrast_max_lod:
+            raise ValueError("contrast_min_lod must be below contrast_max_lod")
+        if self.contrast_max_lod + 0.75 > self.fov_lod:
+            raise ValueError("fov_lod must exceed contrast_max_lod by 0.75 lambda/D "
+                             "(the apertures' radius)")
+        if (self.lyot_outer is not None and self.lyot_inner is not None
+                and self.lyot_inner >= self.lyot_outer):
+            raise ValueError("lyot_inner must be below lyot_outer")
+        return self
 
 
 class Segment(PlanModel):

@@ -103,6 +103,20 @@ class HDF5Recorder:
         group.attrs["frames_written"] = self._frames
         file.flush()
 
+    def write_exposures(self, frames: np.ndarray, images: np.ndarray,
+                        frame_rate_hz: float | None = None) -> None:
+        """Append science-camera exposures (contrast units) ending at ``frames``."""
+        file, group = self._require_file(), self._require_group()
+        if len(frames):
+            _append_rows(group, "exposure_frame", np.asarray(frames, np.int64), np.int64)
+            _append_rows(group, "exposures", np.asarray(images, np.float32), np.float32)
+            file.flush()
+
+    def write_attrs(self, attrs: Mapping[str, Any]) -> None:
+        """Add attributes (dicts as JSON) to the open dataset, e.g. science results."""
+        write_attrs(self._require_group().attrs, attrs)
+        self._require_file().flush()
+
     def end_dataset(self, status: str) -> None:
         """Mark the open dataset ``complete``, ``incomplete`` or ``failed``."""
         file, group = self._require_file(), self._require_group()

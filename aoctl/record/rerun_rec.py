@@ -108,6 +108,22 @@ class RerunRecorder:
         self._last = (int(frame[-1]), float(time_s[-1]))
         rec.flush()
 
+    def write_exposures(self, frames: np.ndarray, images: np.ndarray,
+                        frame_rate_hz: float = 1000.0) -> None:
+        """Science exposures (log10 contrast) at the frame each one ends."""
+        rec, ent = self._require_rec(), self._require_dataset()
+        for f, img in zip(frames, images, strict=True):
+            rec.set_time("frame", sequence=int(f))
+            rec.set_time("time", duration=float(f) / frame_rate_hz)
+            shown = np.log10(np.clip(np.asarray(img, np.float32), 1e-9, None))
+            rec.log(f"datasets/{ent}/science/exposure", rr.Tensor(
+                shown, dim_names=["y", "x"], value_range=[-7.0, 0.0]))
+        rec.reset_time()
+        rec.flush()
+
+    def write_attrs(self, attrs: Mapping[str, Any]) -> None:
+        """Nothing to do: results live in the HDF5 file (kept for the common lifecycle)."""
+
     def end_dataset(self, status: str) -> None:
         """Log the dataset's final status and flush."""
         rec, ent = self._require_rec(), self._require_dataset()

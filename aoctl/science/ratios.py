@@ -1,0 +1,110 @@
+"""The contrast columns of the ratio table, with bootstrap intervals over exposures.
+
+Ratios are reference / segment (Table 1's integrator over predictor: > 1 means the later
+segment is better). A segment's contrast curve is the median over its kept exposures of
+the per-exposure Student-t corrected curves; its interval comes from moving-block
+resampling of the exposures (the block length from Politis-White on the exposures'
+3 lambda/D contrast series; exposures 27 s apart are nearly independent, so it is
+usually 1), each segment resampled independently.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .bootstrap import block_indices, block_length, percentile_interval
+from .session import RATIO_SEPARATIONS, ScienceResults
+
+
+def _interp_curves(curves: np.ndarray, seps: np.ndarray, at: Sequence[float]) -> np.ndarray:
+    return np.array([[np.interp(r, seps, c) for r in at] for c in curves]).reshape(
+        curves.shape[0], len(at))
+
+
+def bootstrap_medians(curves: np.ndarray, rng: np.random.Generator, n_boot: int,
+                      ref_column: int) -> np.ndarray:
+    """(n_boot, n_sep) medians of moving-block resamples of the exposures' curves."""
+    n = curves.shape[0]
+    b = block_length(curves[:, ref_column]) if n >= 8 else 1.0
+    idx = block_indices(n, int(round(b)), n_boot, rng)
+    return np.median(curves[idx], axis=1)
+
+
+def gain_curve(results: ScienceResults, ref: int, seg: int, rng: np.random.Generator | None = None,
+               n_boot: int = 1000, level: float = 0.95) -> dict[str, np.ndarray]:
+    """Contrast gain reference / segment vs separation, with a bootstrap band."""
+    seps = results.separations_lod
+    a, b = results.segment(ref), results.segment(seg)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gain = a["contrast"] / b["contrast"]
+    lo = np.full(seps.size, np.nan)
+    hi = np.full(seps.size, np.nan)
+    if rng is not None and a["n_exposures"] and b["n_exposures"]:
+        col = int(np.argmin(np.abs(seps - 3.0)))
+        ra = bootstrap_medians(a["contrast_curves"], rng, n_boot, col)
+        rb = bootstrap_medians(b["contrast_curves"], rng, n_boot, col)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = ra / rb
+        for k in range(seps.size):
+            lo[k], hi[k] = (np.nan if v is None else v for v in percentile_interval(g[:, k], level))
+    return {"separations_lod": seps, "gain": gain, "lo": lo, "hi": hi}
+
+
+def contrast_rows(results: ScienceResults, pairs: Sequence[tuple[int, int]],
+                  rng: np.random.Generator | None = None, n_boot: int = 1000,
+                  level: float = 0.95) -> list[dict[str, Any]]:
+    """One row per (reference, segment) pair: contrast ratios at 3-6 lambda/D and intervals.
+
+    Keys: ``reference_index``, ``segment_index``, ``reference``, ``segment``,
+    ``contrast_ratio_{3,4,5,6}lod`` and ``..._ci`` ([lo, hi] at ``level``; [None, None]
+    without ``rng`` or exposures), ``contrast_ref_3lod`` / ``contrast_seg_3lod``,
+    ``exposures_ref`` / ``exposures_seg``, ``strehl_ref`` / ``strehl_seg`` (medians),
+    ``contrast_block_ref`` / ``contrast_block_seg`` (exposures per bootstrap block).
+    Missing values are None.
+    """
+    seps = results.separations_lod
+    col = int(np.argmin(np.abs(seps - 3.0)))
+    rows = []
+    for ref, seg in pairs:
+        a, b = results.segment(ref), results.segment(seg)
+        row: dict[str, Any] = {
+            "reference_index": ref, "segment_index": seg,
+            "reference": a["label"], "segment": b["label"],
+            "exposures_ref": a["n_exposures"], "exposures_seg": b["n_exposures"],
+            "strehl_ref": _num(a["strehl_median"]), "strehl_seg": _num(b["strehl_median"]),
+            "contrast_ref_3lod": _num(np.interp(3.0, seps, a["contrast"])),
+            "contrast_seg_3lod": _num(np.interp(3.0, seps, b["contrast"])),
+            "contrast_block_ref": None, "contrast_block_seg": None,
+        }
+        boot = rng is not None and a["n_exposures"] > 0 and b["n_exposures"] > 0
+        if boot:
+            ra = _interp_curves(bootstrap_medians(a["contrast_curves"], rng, n_boot, col),
+                                seps, RATIO_SEPARATIONS)
+            rb = _interp_curves(bootstrap_medians(b["contrast_curves"], rng, n_boot, col),
+                                seps, RATIO_SEPARATIONS)
+            for key, curves in (("contrast_block_ref", a), ("contrast_block_seg", b)):
+                n = curves["n_exposures"]
+                row[key] = block_length(curves["contrast_curves"][:, col]) if n >= 8 else 1.0
+        for k, r in enumerate(RATIO_SEPARATIONS):
+            ca, cb = np.interp(r, seps, a["contrast"]), np.interp(r, seps, b["contrast"])
+            row[f"contrast_ratio_{int(r)}lod"] = _num(ca / cb) if cb > 0 else None
+            if boot:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    row[f"contrast_ratio_{int(r)}lod_ci"] = percentile_interval(
+                        ra[:, k] / rb[:, k], level)
+            else:
+                row[f"contrast_ratio_{int(r)}lod_ci"] = [None, None]
+        rows.append(row)
+    return rows
+
+
+def _num(x: Any) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+__all__ = ["bootstrap_medians", "contrast_rows", "gain_curve"]

@@ -1,0 +1,124 @@
+"""Science-camera benchmark: the same closed-loop run with the camera off and on.
+
+    python benchmarks/science.py                  # 20000 frames, default image sampling
+    python benchmarks/science.py --frames 5000
+
+Both sides run the bench plan's system and KAON 303 atmosphere (experiments/
+bench-integrator.yaml) with the nominal integrator, same seeds, same frames; the camera
+side adds ``ScienceSession.loop_hooks()`` (images every ``every_frames`` frames, exposures
+of 0.3 s x 10 coadds over the whole run). Prints one JSON line: value = wall time with the
+camera, baseline = without, ratio = value / baseline (target <= 2 at the default
+sampling), plus the cost of one coronagraphic image alone and per image in a batch, and
+the ratio at every_frames = 10. One BLAS thread (as the other benchmarks): OpenBLAS
+threads spin on a shared 2-core machine and make small products 10-40x slower.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from aoctl.control.config import IntegratorConfig  # noqa: E402
+from aoctl.control.integrator import LeakyIntegrator  # noqa: E402
+from aoctl.plan import load_plan  # noqa: E402
+from aoctl.plan.schema import ScienceConfig  # noqa: E402
+from aoctl.science import ScienceSession  # noqa: E402
+from aoctl.sim.atmosphere import Atmosphere  # noqa: E402
+from aoctl.sim.loop import ClosedLoop, Recording, Segment  # noqa: E402
+from aoctl.sim.system import build_system  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _integrator(system):
+    gains = system.modal_gains(300, 0.4, 1.0, 0.4, 5.0)
+    return LeakyIntegrator(IntegratorConfig(gain=0.4, modes=300), gains, system.n_modes_max)
+
+
+def _run(plan, system, n_frames: int, session: ScienceSession | None) -> float:
+    rate = plan.system.frame_rate_hz
+    atm = Atmosphere(plan.atmosphere, system.grid.xy, system.grid.pitch,
+                     system.functionals.astype(np.float32), rate, np.random.default_rng(1))
+    hooks = session.loop_hooks() if session is not None else {}
+    loop = ClosedLoop(system, atm, plan.target.h_mag, np.random.default_rng(2),
+                      Recording(0, 0), **hooks)
+    t0 = time.perf_counter()
+    for _ in loop.run([Segment(0, n_frames, _integrator(system))]):
+        pass
+    if session is not None:
+        session.results()
+    return time.perf_counter() - t0
+
+
+def _session(plan, system, n_frames: int, every: int | None) -> ScienceSession:
+    cfg = ScienceConfig(enabled=True, exposure_s=0.3, coadds=10, every_frames=every)
+    wind = max(layer.wind_speed_ms for layer in plan.atmosphere.layers)
+    return ScienceSession(cfg, system, [(0, n_frames, 0, "integrator")],
+                          plan.system.frame_rate_hz, np.random.default_rng(3),
+                          r0_m=plan.atmosphere.r0_los_500nm(), wind_speed_ms=wind,
+                          h_mag=plan.target.h_mag)
+
+
+def _image_costs(session: ScienceSession, n_points: int) -> tuple[float, float]:
+    rng = np.random.default_rng(0)
+    im = session.imager
+    one = rng.normal(0, 150, (1, n_points)).astype(np.float32)
+    batch = rng.normal(0, 150, (32, n_points)).astype(np.float32)
+    singles, batched = [], []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(40):
+            im.coronagraphic(one)
+        singles.append((time.perf_counter() - t0) / 40)
+        t0 = time.perf_counter()
+        for _ in range(5):
+            im.coronagraphic(batch)
+        batched.append((time.perf_counter() - t0) / (5 * 32))
+    return 1e3 * min(singles), 1e3 * min(batched)
+
+
+def bench_science(args) -> None:
+    """Print the science benchmark's JSON line (``args.frames``: loop frames per side)."""
+    n = int(getattr(args, "science_frames", None) or getattr(args, "frames", 20000) or 20000)
+    n = min(n, 20000)
+    plan = load_plan(ROOT / "experiments" / "bench-integrator.yaml").plan
+    system = build_system(plan.system, plan.atmosphere.L0_m)
+    _run(plan, system, 2000, None)  # warm up caches and BLAS
+    off, on, on10 = [], [], []
+    for _ in range(2):
+        off.append(_run(plan, system, n, None))
+        s = _session(plan, system, n, None)
+        on.append(_run(plan, system, n, s))
+        on10.append(_run(plan, system, n, _session(plan, system, n, 10)))
+    single_ms, batched_ms = _image_costs(s, system.grid.n_points)
+    t_off, t_on, t_10 = min(off), min(on), min(on10)
+    print(json.dumps({
+        "name": "science", "value": round(t_on, 4), "unit": "s", "baseline": round(t_off, 4),
+        "ratio": round(t_on / t_off, 3), "frames": n, "every_frames": s.every_frames,
+        "ratio_every_10": round(t_10 / t_off, 3), "single_image_ms": round(single_ms, 3),
+        "batched_image_ms": round(batched_ms, 3),
+        "frames_per_s_off": round(n / t_off), "frames_per_s_on": round(n / t_on),
+        "spread_off": round(statistics.pstdev(off) / t_off, 3),
+    }), flush=True)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--frames", type=int, default=20000)
+    bench_science(p.parse_args())
+
+
+if __name__ == "__main__":
+    main()
