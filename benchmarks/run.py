@@ -107,7 +107,24 @@ def bench_sim(args) -> None:
          realtime_factor=round(fps / plan.system.frame_rate_hz, 1))
 
 
-BENCHMARKS = {"sim": bench_sim}
+def _lazy(module: str, func: str):
+    """A benchmark living in another file of this folder, imported when it runs."""
+
+    def run(args) -> None:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        getattr(__import__(module), func)(args)
+
+    return run
+
+
+BENCHMARKS = {
+    "sim": bench_sim,
+    "eof": _lazy("predictors", "bench_eof"),
+    "predict": _lazy("predictors", "bench_predict"),
+    "rlmmse": _lazy("predictors", "bench_rlmmse"),
+    "science": _lazy("science", "bench_science"),
+    "sweep": _lazy("sweep", "bench_sweep"),
+}
 
 
 def main() -> None:
