@@ -141,7 +141,8 @@ def test_eof_trains_on_the_documented_pol_series(history):
     y, c = _logged(history, 600)
     ctrl.start(history)
     W = pol_from_series(y, c, 2)[-500:]
-    assert np.allclose(ctrl.filter_, fit_eof(W, 3, 2, ctrl.cfg.alpha), rtol=1e-9, atol=1e-12)
+    # the loop history is float32 (7 significant digits), the reference float64
+    assert np.allclose(ctrl.filter_, fit_eof(W, 3, 2, ctrl.cfg.alpha), rtol=1e-5, atol=1e-7)
 
 
 @pytest.mark.parametrize("kind", ["eof", "rlmmse"])
@@ -175,4 +176,5 @@ def test_rlmmse_in_the_loop_equals_the_estimator_on_explicit_pairs(history, rng)
     T = np.array([p[1] for p in pairs])
     for i in range(0, 160, 16):
         est.update(H[i : i + 16], T[i : i + 16])
-    assert np.allclose(ctrl.filter_, est.filter, rtol=1e-8, atol=1e-10)
+    # the loop history is float32 (7 significant digits), the reference float64
+    assert np.allclose(ctrl.filter_, est.filter, rtol=1e-4, atol=1e-6)

@@ -73,8 +73,10 @@ class LoopHistory:
     """
 
     def __init__(self, n_modes: int, capacity: int, delay: tuple[int, float, float]) -> None:
-        self.commands = RingBuffer(n_modes, capacity)
-        self.measurements = RingBuffer(n_modes, capacity)
+        # float32: a 2-minute (120000-frame) training buffer of 372 modes takes 0.7 GB, not
+        # 1.4; nm-scale commands keep 7 significant digits, far below any noise.
+        self.commands = RingBuffer(n_modes, capacity, np.float32)
+        self.measurements = RingBuffer(n_modes, capacity, np.float32)
         self.delay = delay
 
     @property
