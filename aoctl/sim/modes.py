@@ -58,8 +58,35 @@ def make_kl_basis(
     cmd = Vt.T @ ((V) / s[:, None])
     shapes = influence @ cmd
     shapes -= shapes[inside].mean(axis=0, keepdims=True)
+    shapes, cmd = _canonical(shapes, cmd, w, inside)
     freq = _mode_frequencies(grid, shapes)
     return ModalBasis(shapes, cmd, w, freq)
+
+
+def _canonical(shapes: np.ndarray, cmd: np.ndarray, w: np.ndarray, inside: np.ndarray,
+               rtol: float = 1e-8) -> tuple[np.ndarray, np.ndarray]:
+    """Fix the arbitrary parts of the eigenvectors: signs, and rotations within degenerate sets.
+
+    The square actuator grid makes pairs of KL modes exactly degenerate; which basis of such
+    a pair ``eigh`` returns depends on rounding (e.g. on the number of BLAS threads). Each
+    degenerate set is rotated onto the projection of a fixed reference pattern (a seeded
+    random field), orthonormalised by QR with a positive diagonal: a basis that depends
+    continuously on the subspace only, so results do not depend on the machine.
+    """
+    ref = np.random.default_rng(0).standard_normal((int(inside.sum()), shapes.shape[1]))
+    start = 0
+    while start < w.size:
+        stop = start + 1
+        while stop < w.size and abs(w[stop] - w[start]) <= rtol * abs(w[start]):
+            stop += 1
+        sel = slice(start, stop)
+        S = shapes[inside, sel]
+        q, r = np.linalg.qr(S.T @ ref[:, sel])
+        q *= np.sign(np.diag(r))[None, :]  # positive diagonal: a unique factorisation
+        shapes[:, sel] = shapes[:, sel] @ q
+        cmd[:, sel] = cmd[:, sel] @ q
+        start = stop
+    return shapes, cmd
 
 
 def _mode_frequencies(grid: PupilGrid, shapes: np.ndarray, pad: int = 4) -> np.ndarray:
