@@ -23,7 +23,7 @@ from typer.core import TyperGroup
 from aoctl.plan import PlanError, load_plan
 
 #: Exceptions that are the user's to fix, by class name, for modules that may be absent.
-USER_ERROR_NAMES = frozenset({"CompareError"})
+USER_ERROR_NAMES = frozenset({"CompareError", "SweepError"})
 WEB_VIEWER_PORT = 9090
 GRPC_PORT = 9876
 
@@ -155,13 +155,106 @@ def compare(
     run_b: Annotated[Path, typer.Argument(help="Run folder to compare.", show_default=False)],
     format: Annotated[Format, typer.Option("--format", help="Output format.")] = Format.table,
 ) -> None:
-    """Compare two runs dataset by dataset: metrics of each and their ratios."""
+    """Compare two runs dataset by dataset: metrics of each and their ratios.
+
+    A run of a sweep can be named SWEEP_DIR:INDEX or SWEEP_DIR/points/<name>.
+    """
+    from aoctl.sweep import resolve_run
+
+    run_a, run_b = resolve_run(run_a), resolve_run(run_b)
     for folder in (run_a, run_b):
         if not folder.is_dir():
             raise UsageError(f"{folder}: not a run folder")
     from aoctl.metrics.compare import compare_runs
 
     typer.echo(compare_runs(run_a, run_b, format.value))
+
+
+class Executor(StrEnum):
+    """Where ``aoctl sweep`` runs its points."""
+
+    local = "local"
+    debug = "debug"
+    slurm = "slurm"
+
+
+@app.command()
+def sweep(
+    plan: Annotated[Path | None, typer.Argument(help="Plan YAML file.", show_default=False)] = None,
+    overrides: Annotated[
+        list[str] | None,
+        typer.Argument(
+            help="Hydra overrides; sweeps: key=v1,v2  key=choice(a,b)  key=range(1,5)  "
+            "group=glob(*).",
+            show_default=False,
+        ),
+    ] = None,
+    jobs: Annotated[int | None, typer.Option(
+        min=1, help="Points at once: local worker processes (default: the CPUs), or the "
+        "SLURM array parallelism (default 64).", show_default=False)] = None,
+    executor: Annotated[Executor, typer.Option(
+        help="local processes, debug (in this process), or a SLURM job array.")
+    ] = Executor.local,
+    partition: Annotated[str | None, typer.Option(help="SLURM partition.")] = None,
+    timeout_min: Annotated[int, typer.Option(min=1, help="Time limit per point, minutes.")] = 240,
+    mem_gb: Annotated[float | None, typer.Option(help="SLURM memory per array task, GB.")] = None,
+    cpus: Annotated[int | None, typer.Option(
+        min=1, help="SLURM CPUs per array task (default 1).", show_default=False)] = None,
+    points_per_job: Annotated[int, typer.Option(
+        min=1, help="Points per SLURM array task (short points: fewer, longer tasks).")] = 1,
+    out: Annotated[Path, typer.Option(help="Folder that receives the sweep folder.")] = Path(
+        "runs"),
+    seed: Annotated[int | None, typer.Option(
+        min=0, help="Sweep seed (default: the plan's); each point's seed derives from it.",
+        show_default=False)] = None,
+    length_scale: Annotated[
+        float | None, typer.Option(help="Scale every dataset's length (quick rehearsals).")
+    ] = None,
+    sort: Annotated[str | None, typer.Option(
+        help="Sort the summary by a column: median_ratio, or median_ratio:desc.",
+        show_default=False)] = None,
+    summarise: Annotated[Path | None, typer.Option(
+        "--summarise", "--summarize", help="Only rewrite and print the summary of this "
+        "sweep folder.", show_default=False)] = None,
+    no_wait: Annotated[bool, typer.Option(
+        "--no-wait", help="SLURM: submit the array and return.")] = False,
+    no_progress: Annotated[bool, typer.Option("--no-progress", help="No progress bar.")] = False,
+) -> None:
+    """Run a plan over a grid of overrides: one run folder per point, in one sweep folder.
+
+    Re-running the same command resumes the sweep: complete points are skipped, failed
+    and interrupted ones run again.
+    """
+    from aoctl.sweep import (
+        ExecutorSettings,
+        check_sort,
+        define_sweep,
+        render_terminal,
+        run_sweep,
+    )
+    from aoctl.sweep import summarise as summarise_sweep
+
+    if summarise is not None:
+        if plan is not None or overrides:
+            raise UsageError("--summarise SWEEP_DIR takes no plan and no overrides")
+        typer.echo(render_terminal(summarise_sweep(summarise, sort)))
+        raise typer.Exit(0)
+    if plan is None:
+        raise UsageError("give a PLAN and sweep overrides (or --summarise SWEEP_DIR)")
+    settings = ExecutorSettings(executor.value, jobs, partition, timeout_min, mem_gb, cpus,
+                                points_per_job, wait=not no_wait).checked()
+    definition = define_sweep(plan, overrides or [], seed=seed, length_scale=length_scale,
+                              progress=not no_progress)
+    check_sort(sort, definition.labels)
+    for note in definition.expansion.notes:
+        typer.echo(f"note: {note}", err=True)
+    result = run_sweep(definition, out, settings, progress=not no_progress)
+    if result.waited:
+        typer.echo(render_terminal(summarise_sweep(result.sweep_dir, sort)))
+    for text in result.describe():
+        typer.echo(text, err=True)
+    typer.echo(str(result.sweep_dir))
+    raise typer.Exit(0 if result.all_complete or not result.waited else 1)
 
 
 @app.command()
