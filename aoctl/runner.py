@@ -223,6 +223,7 @@ def _run_dataset(
     for j, ((start, stop), seg) in enumerate(zip(bounds, ds.schedule, strict=True)):
         cfg = ds.controllers[seg.controller]
         ctrl = make_controller(cfg, system, bounds[j - 1][1] - bounds[j - 1][0] if j else 0)
+        ctrl.cm_weights = system.modal_gains(cfg.modes, 1.0, cfg.lo_gain, cfg.ho_gain, cfg.cof_lod)
         segments.append(Segment(start, stop, ctrl, seg.drop_frames))
         seg_meta.append({
             "index": j, "label": seg.label or seg.controller, "controller": seg.controller,

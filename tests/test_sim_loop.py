@@ -185,3 +185,17 @@ def test_opd_sink_receives_residual_only_when_asked(keck):
     list(loop.run([Segment(0, 1000, _integrator(keck))], block_frames=500))
     assert [f for f, _ in got] == [0, 250, 500, 750]
     assert all(opd.shape == (keck.grid.n_points,) and np.isfinite(opd).all() for _, opd in got)
+
+
+def test_keck_style_rms_weights_modes_by_the_command_matrix_gains(keck):
+    """wfs_rms_cm_nm applies the CM's LO/HO gains: HO gain 0 leaves only the LO modes."""
+    ctrl = _integrator(keck)
+    f = keck.basis.frequency_lod[:300]
+    ctrl.cm_weights = np.where(f < 5.0, 1.0, 0.0)
+    blocks, _ = _run(keck, [Segment(0, 1400, ctrl)])
+    full = np.concatenate([b.series["wfs_rms_nm"] for b in blocks])
+    cm = np.concatenate([b.series["wfs_rms_cm_nm"] for b in blocks])
+    assert np.all(cm <= full + 1e-4) and np.median(cm) < 0.9 * np.median(full)
+    plain, _ = _run(keck, [Segment(0, 1400, _integrator(keck))])  # no weights: the same
+    np.testing.assert_allclose(np.concatenate([b.series["wfs_rms_cm_nm"] for b in plain]),
+                               np.concatenate([b.series["wfs_rms_nm"] for b in plain]))

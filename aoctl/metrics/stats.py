@@ -18,6 +18,7 @@ from aoctl.record.read import list_datasets, read_dataset
 
 WFS_SERIES = "wfs_rms_nm"
 TRUE_SERIES = "true_rms_pupil_nm"
+CM_SERIES = "wfs_rms_cm_nm"  # weighted by the CM's modal gains, as Keck computes its RMS
 
 
 def segment_stats(values: np.ndarray, mask: np.ndarray) -> dict[str, float | int]:
@@ -78,7 +79,9 @@ def _pair_row(data: dict[str, Any], ref: dict[str, Any], seg: dict[str, Any]) ->
         "reference_controller": ref["controller"],
         "controller": seg["controller"],
     }
-    for prefix, series in (("", WFS_SERIES), ("true_", TRUE_SERIES)):
+    for prefix, series in (("", WFS_SERIES), ("cm_", CM_SERIES), ("true_", TRUE_SERIES)):
+        if series not in data["series"]:  # files written before the series existed
+            continue
         a = segment_stats(data["series"][series], ref_mask)
         b = segment_stats(data["series"][series], seg_mask)
         row |= {

@@ -121,6 +121,16 @@ def render_markdown(summary: Mapping[str, Any]) -> str:
     lines += _md_table(head, body)
     lines += ["", "Intervals (brackets): 95 % moving-block bootstrap, blocks from the series' "
               "autocorrelation (frames for RMS, exposures for contrast)."]
+    if any(e.get("cm_median_ratio") is not None for e in datasets):
+        lines += ["", "## RMS as Keck computes it (slopes x CM with its LO/HO modal gains)", "",
+                  "With an HO gain of 0 the high-order modes do not enter this RMS (paper "
+                  "Sec. 4); the table above counts every controlled mode.", ""]
+        head = ["Dataset", "Median ratio", "Std ratio", "Median ref/seg [nm]"]
+        body = [[pair_name(e, datasets), fmt(e.get("cm_median_ratio")),
+                 fmt(e.get("cm_std_ratio")),
+                 f"{fmt(e.get('cm_median_ref_nm'), 1)}/{fmt(e.get('cm_median_seg_nm'), 1)}"]
+                for e in datasets]
+        lines += _md_table(head, body)
     if any(e.get("contrast_ratio_4lod") is not None for e in datasets):
         lines += ["", "## Contrast gain at 3-6 lambda/D", ""]
         head = ["Dataset", *(f"{r} lambda/D" for r in (3, 4, 5, 6)), "Exposures ref/seg",

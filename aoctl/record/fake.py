@@ -56,6 +56,7 @@ def fake_blocks(
             frame=frame, time_s=frame / frame_rate_hz,
             series={
                 "wfs_rms_nm": wfs[a:b].copy(),
+                "wfs_rms_cm_nm": (wfs[a:b] * 0.9).astype(np.float32),
                 "true_rms_controlled_nm": (wfs[a:b] * 1.1).astype(np.float32),
                 "true_rms_dm_nm": (wfs[a:b] * 1.2).astype(np.float32),
                 "true_rms_pupil_nm": pupil,

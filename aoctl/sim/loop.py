@@ -152,6 +152,7 @@ class ClosedLoop:
         seg_of = np.empty(T, dtype=np.int16)
         dropped = np.zeros(T, dtype=bool)
         n_of = np.empty(T, dtype=np.int64)
+        W = np.zeros((T, nm))  # the command matrix's modal gains (LO / HO) per frame and mode
         for i, seg in enumerate(segments):
             lo, hi = max(seg.start - start, 0), min(seg.stop - start, T)
             if lo >= hi:
@@ -160,6 +161,8 @@ class ClosedLoop:
                 seg.controller.start(self.history)
             seg_of[lo:hi] = i
             n_of[lo:hi] = seg.controller.n_modes
+            weights = getattr(seg.controller, "cm_weights", None)
+            W[lo:hi, : seg.controller.n_modes] = 1.0 if weights is None else weights
             dropped[lo : max(lo, min(hi, seg.start + seg.drop_frames - start))] = True
             if hasattr(seg.controller, "modal_filter") and self._stroke is None:
                 self._run_filter(seg.controller, m, C, Y, lo, hi)
@@ -171,7 +174,7 @@ class ClosedLoop:
             for j in opd_rel:
                 cmd = self.w0 * C[1 + j] + self.w1 * C[j]
                 self.opd_sink(int(frames[j]), phases[int(j)] - self.system.dm_shape(cmd))
-        return self._telemetry(frames, a, Y, C, n_of, seg_of, dropped, ol, phases)
+        return self._telemetry(frames, a, Y, C, n_of, seg_of, dropped, ol, phases, W)
 
     def _run_frames(self, ctrl: Controller, m, C, Y, lo: int, hi: int) -> None:
         """Generic path: one controller step per frame."""
@@ -224,7 +227,7 @@ class ClosedLoop:
         ctrl.command_ = C[n0 + hi].copy()
 
     # -- telemetry ----------------------------------------------------------------------
-    def _telemetry(self, frames, a, Y, C, n_of, seg_of, dropped, ol, phases) -> TelemetryBlock:
+    def _telemetry(self, frames, a, Y, C, n_of, seg_of, dropped, ol, phases, W) -> TelemetryBlock:
         sysm = self.system
         n0, w0, w1 = self.n0, self.w0, self.w1
         T = frames.size
@@ -238,6 +241,7 @@ class ClosedLoop:
             frame=frames.astype(np.int64), time_s=frames / sysm.cfg.frame_rate_hz,
             series={
                 "wfs_rms_nm": np.sqrt(np.sum(Y**2, axis=1)).astype(np.float32),
+                "wfs_rms_cm_nm": np.sqrt(np.sum((W * Y) ** 2, axis=1)).astype(np.float32),
                 "true_rms_controlled_nm": np.sqrt(var_ctrl).astype(np.float32),
                 "true_rms_dm_nm": np.sqrt(var_dm).astype(np.float32),
                 "true_rms_pupil_nm": np.sqrt(var_dm + fit).astype(np.float32),

@@ -14,6 +14,9 @@ import numpy as np
 #: Names and units of the per-frame scalar series every block carries.
 SERIES_UNITS: dict[str, str] = {
     "wfs_rms_nm": "nm",  # residual RMS as the WFS measures it: CM x S in the controlled modes
+    # the same with the command matrix's modal gains (LO below CoF, HO above) applied, as
+    # Keck computes its RMS (paper Sec. 4: slopes times the closed-loop command matrix)
+    "wfs_rms_cm_nm": "nm",
     "true_rms_controlled_nm": "nm",  # true residual RMS in the controlled modes
     "true_rms_dm_nm": "nm",  # true residual RMS in the whole DM space (all KL modes)
     "true_rms_pupil_nm": "nm",  # true residual RMS over the whole pupil (with fitting error)
