@@ -222,6 +222,8 @@ class ClosedLoop:
             u = m[lo:hi]
         C[new, :n] = _filter_groups(u, b[:n], acl[:n], past[:, :n])
         Y[lo:hi, :n] = u - w0 * C[lo + 1 : hi + 1, :n] - w1 * C[lo:hi, :n]
+        if not np.all(np.isfinite(C[new])) or np.abs(C[new]).max() > DIVERGED_NM:
+            raise LoopDivergedError(f"DM commands diverged in block frames {lo}..{hi - 1}")
         self.history.measurements.extend(Y[lo:hi])
         self.history.commands.extend(C[new])
         ctrl.command_ = C[n0 + hi].copy()
