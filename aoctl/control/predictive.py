@@ -13,6 +13,8 @@ background gains, so training never needs the prediction applied.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 import numpy as np
 
 from . import laws
@@ -24,7 +26,7 @@ class NotFittedError(RuntimeError, AttributeError):
     """A predictor was used before it was trained."""
 
 
-class PredictiveController:
+class PredictiveController(ABC):
     """Base of the predictive controllers; subclasses train (``fit``) and may ``_observe``."""
 
     name = "predictor"
@@ -53,8 +55,9 @@ class PredictiveController:
         self.n_train_ = 0
 
     # -- estimator interface ----------------------------------------------------------
-    def fit(self, W: np.ndarray) -> PredictiveController:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def fit(self, W: np.ndarray) -> PredictiveController:
+        """Train the filter on a POL series W (T, n_modes); returns self."""
 
     def _check_fitted(self) -> None:
         if self.filter_ is None:
@@ -95,8 +98,9 @@ class PredictiveController:
         if self.train_frames > 0:
             self._train_from_history(history)
 
-    def _train_from_history(self, history: LoopHistory) -> None:  # pragma: no cover
-        raise NotImplementedError
+    @abstractmethod
+    def _train_from_history(self, history: LoopHistory) -> None:
+        """Train on the POL frames the loop history holds (at ``start``)."""
 
     def _history_series(self, history: LoopHistory, n_frames: int) -> np.ndarray:
         """The last ``n_frames`` POL frames (fewer if the history holds fewer)."""
