@@ -110,7 +110,7 @@ class PredictiveController(ABC):
                              f"too few to train order {self.order} at lag {self.lag}")
         return pol_window(history, n, self.lag, self.n_modes)
 
-    def _observe(self, Wx: np.ndarray) -> None:
+    def _observe(self, Wx: np.ndarray) -> None:  # noqa: B027 - optional hook, no-op default
         """Hook: every frame's POL window (``order + _extra_rows`` rows, newest last)."""
 
     def step(self, y: np.ndarray) -> np.ndarray:
