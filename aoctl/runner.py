@@ -10,7 +10,6 @@ and the status says "incomplete"; a diverging loop ends the run with status "fai
 
 from __future__ import annotations
 
-import datetime as dt
 import signal
 import time
 from collections.abc import Iterator
@@ -24,6 +23,7 @@ import yaml
 
 from . import __version__
 from .control.integrator import LeakyIntegrator
+from .paths import unique_folder
 from .plan import LoadedPlan, PlanError
 from .plan.schema import Dataset, Plan
 from .science import ScienceSession, exposure_problems
@@ -107,20 +107,8 @@ def check_against_system(plan: Plan, system: AOSystem) -> None:
 
 
 def new_run_dir(out_root: Path, plan_name: str) -> Path:
-    """Create a unique run folder inside ``out_root`` (never outside it)."""
-    out_root.mkdir(parents=True, exist_ok=True)
-    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
-    base = f"{stamp}-{plan_name}"
-    for k in range(1000):
-        path = out_root / (base if k == 0 else f"{base}-{k}")
-        try:
-            path.mkdir()
-        except FileExistsError:
-            continue
-        if path.resolve().parent != out_root.resolve():  # pragma: no cover - names are checked
-            raise PlanError(f"run folder {path} would leave {out_root}")
-        return path
-    raise PlanError(f"could not make a unique run folder under {out_root}")  # pragma: no cover
+    """Create a unique run folder ``<UTC time>-<plan name>`` inside ``out_root``."""
+    return unique_folder(out_root, plan_name, PlanError)
 
 
 class _StopFlag:

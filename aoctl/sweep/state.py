@@ -27,6 +27,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from aoctl.paths import unique_folder
+
 SWEEP_FILE = "sweep.json"
 POINT_FILE = "point.json"
 POINTS = "points"
@@ -61,19 +63,9 @@ def read_json(path: Path) -> Any:
 
 def new_sweep_dir(out: Path, plan_name: str) -> Path:
     """A new, unique ``<UTC time>-sweep-<plan name>`` folder inside ``out``."""
-    out.mkdir(parents=True, exist_ok=True)
-    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
-    base = f"{stamp}-sweep-{plan_name}"
-    for k in range(1000):
-        path = out / (base if k == 0 else f"{base}-{k}")
-        try:
-            path.mkdir()
-        except FileExistsError:
-            continue
-        if path.resolve().parent != out.resolve():  # pragma: no cover - names are checked
-            raise SweepError(f"sweep folder {path} would leave {out}")
-        (path / POINTS).mkdir()
-        return path
+    path = unique_folder(out, f"sweep-{plan_name}", SweepError)
+    (path / POINTS).mkdir()
+    return path
     raise SweepError(f"could not make a unique sweep folder under {out}")  # pragma: no cover
 
 
