@@ -66,7 +66,6 @@ def new_sweep_dir(out: Path, plan_name: str) -> Path:
     path = unique_folder(out, f"sweep-{plan_name}", SweepError)
     (path / POINTS).mkdir()
     return path
-    raise SweepError(f"could not make a unique sweep folder under {out}")  # pragma: no cover
 
 
 def find_sweep(out: Path, plan_name: str, definition_hash: str) -> Path | None:
