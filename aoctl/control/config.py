@@ -7,17 +7,11 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
-class IntegratorConfig(BaseModel):
-    """Leaky integrator with Fourier-space modal gains (the paper's Eq. leaky_int).
+class CommandMatrixConfig(BaseModel):
+    """What every controller sets on the command matrix: modes, LO/HO gains, CoF, leak k."""
 
-    gain is g, leak is k; modes with spatial frequency below ``cof_lod`` (lambda/D) get
-    ``lo_gain``, the others ``ho_gain``; ``modes`` is the number of controlled modes.
-    """
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
 
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
-
-    kind: Literal["integrator"] = "integrator"
-    gain: float = Field(0.4, ge=0.0, le=2.0, description="g")
     leak: float = Field(0.99, gt=0.0, le=1.0, description="k")
     lo_gain: float = Field(1.0, ge=0.0, le=2.0)
     ho_gain: float = Field(0.4, ge=0.0, le=2.0)
@@ -25,11 +19,22 @@ class IntegratorConfig(BaseModel):
     modes: int = Field(300, ge=1, le=10000)
 
 
+class IntegratorConfig(CommandMatrixConfig):
+    """Leaky integrator with Fourier-space modal gains (the paper's Eq. leaky_int).
+
+    gain is g, leak is k; modes with spatial frequency below ``cof_lod`` (lambda/D) get
+    ``lo_gain``, the others ``ho_gain``; ``modes`` is the number of controlled modes.
+    """
+
+    kind: Literal["integrator"] = "integrator"
+    gain: float = Field(0.4, ge=0.0, le=2.0, description="g")
+
+
 #: The longest POL training set kept (2 minutes at 1 kHz, as on the Keck RTC).
 MAX_TRAIN_FRAMES = 120000
 
 
-class _PredictorConfig(BaseModel):
+class _PredictorConfig(CommandMatrixConfig):
     """Settings shared by the predictive controllers (EOF, RLMMSE) and their control law.
 
     The prediction is made on pseudo-open-loop (POL) commands w(t) = y(t) + c(t - lag) of the
@@ -56,11 +61,6 @@ class _PredictorConfig(BaseModel):
     alpha: float = Field(1.0, ge=0.0, le=1e12, description="regularisation alpha [nm^2]")
     m: float = Field(0.5, ge=0.0, le=1.0, description="mixing factor (semi-open-loop law)")
     gain: float = Field(0.2, ge=0.0, le=2.0, description="integrator gain g under the predictor")
-    leak: float = Field(0.99, gt=0.0, le=1.0, description="k")
-    lo_gain: float = Field(1.0, ge=0.0, le=2.0)
-    ho_gain: float = Field(0.4, ge=0.0, le=2.0)
-    cof_lod: float = Field(5.0, ge=0.0, le=50.0, description="cut-off frequency CoF in lambda/D")
-    modes: int = Field(300, ge=1, le=10000)
     law: Literal["semi_open_loop", "closed_loop"] = "semi_open_loop"
     prior: Literal["zero", "persistence"] = Field(
         "zero", description="what alpha shrinks the filter towards: zero (Eq. EOF) or the "

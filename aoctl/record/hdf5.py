@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import h5py
@@ -17,7 +16,7 @@ import numpy as np
 
 from aoctl.record._attrs import to_json, write_attrs
 from aoctl.record.segments import normalise_segments
-from aoctl.record.status import RUNNING, check_status, status_for_exit
+from aoctl.record.status import RUNNING, ClosesOnExit, check_status
 from aoctl.sim.telemetry import SERIES_UNITS, TelemetryBlock
 
 FORMAT = "aoctl-telemetry"
@@ -38,7 +37,7 @@ SEGMENT_DTYPE = np.dtype([
 ])
 
 
-class HDF5Recorder:
+class HDF5Recorder(ClosesOnExit):
     """Write a run's telemetry to ``path`` (overwritten).
 
     Lifecycle: ``begin_dataset`` -> ``write`` (any number of blocks) -> ``end_dataset``,
@@ -135,17 +134,6 @@ class HDF5Recorder:
         self._file.flush()
         self._file.close()
         self._file = None
-
-    def __enter__(self) -> HDF5Recorder:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close(status_for_exit(exc_type))
 
     # -- helpers ---------------------------------------------------------------------
     def _require_file(self) -> h5py.File:

@@ -11,7 +11,6 @@ import re
 import uuid
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -19,7 +18,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from aoctl.record.segments import normalise_segments
-from aoctl.record.status import RUNNING, check_status, status_for_exit
+from aoctl.record.status import RUNNING, ClosesOnExit, check_status
 from aoctl.sim.telemetry import TelemetryBlock
 
 APPLICATION_ID = "aoctl"
@@ -45,7 +44,7 @@ def entity_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.\-]", "_", name) or "_"
 
 
-class RerunRecorder:
+class RerunRecorder(ClosesOnExit):
     """Write a run's playback recording to ``path``; same lifecycle as ``HDF5Recorder``."""
 
     def __init__(self, path: str | Path, recording_id: str, run_name: str) -> None:
@@ -147,17 +146,6 @@ class RerunRecorder:
         self._rec.flush()
         self._rec.disconnect()
         self._rec = None
-
-    def __enter__(self) -> RerunRecorder:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close(status_for_exit(exc_type))
 
     # -- helpers ---------------------------------------------------------------------
     def _log_switches(

@@ -18,6 +18,19 @@ def status_for_exit(exc_type: type[BaseException] | None) -> str:
     return "incomplete" if issubclass(exc_type, KeyboardInterrupt) else "failed"
 
 
+class ClosesOnExit:
+    """Context-manager lifecycle shared by the recorders: ``close`` with the exit's status.
+
+    Subclasses define ``close(status)``.
+    """
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(status_for_exit(exc_type))
+
+
 def check_status(status: str) -> str:
     """``status`` if it is one of ``END_STATUSES``, else a ``ValueError``."""
     if status not in END_STATUSES:
