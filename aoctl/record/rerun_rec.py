@@ -104,8 +104,26 @@ class RerunRecorder(ClosesOnExit):
         )
         self._log_switches(rec, ent, frame, time_s)
         self._log_maps(rec, ent, block, frame, time_s)
+        self._log_gains(rec, ent, block, frame, time_s)
         self._last = (int(frame[-1]), float(time_s[-1]))
         rec.flush()
+
+    @staticmethod
+    def _log_gains(rec, ent: str, block: TelemetryBlock, frame, time_s) -> None:
+        """The diffractive pyramid's optical gains, one scalar series per probed KL mode."""
+        if not block.gain_frame.size:
+            return
+        times = np.interp(block.gain_frame, frame, time_s)
+        for col in range(block.gain_modes.shape[1]):
+            modes = block.gain_modes[:, col]
+            for mode in np.unique(modes[modes >= 0]):
+                sel = modes == mode
+                rec.send_columns(
+                    f"datasets/{ent}/optical_gains/mode_{int(mode):03d}",
+                    indexes=_indexes(block.gain_frame[sel], times[sel]),
+                    columns=rr.Scalars.columns(
+                        scalars=np.asarray(block.optical_gains[sel, col], np.float64)),
+                )
 
     def write_exposures(self, frames: np.ndarray, images: np.ndarray,
                         frame_rate_hz: float = 1000.0) -> None:

@@ -92,17 +92,31 @@ class LayerStream:
         self.u = float(end[-1])
         return mid
 
-    def evaluate(self, u: np.ndarray, sub: int = 256) -> np.ndarray:
+    def evaluate(self, u: np.ndarray, sub: int = 256, with_phase: bool = False
+                 ) -> tuple[np.ndarray, np.ndarray | None]:
         """Functionals (n_func, T) at column shifts ``u`` (non-decreasing), in nm at r0_ref.
 
         The interpolation runs on sub-blocks of ``sub`` frames so that its dense weight
         matrices stay small (each column of weights has only 2 x TIME_TAPS non-zeros).
+        ``with_phase`` also returns the phase on every point at every frame (n_points, T),
+        interpolated in the same way (what a non-linear sensor needs each frame).
         """
         a = TIME_TAPS
         ja = int(math.floor(u[0])) - a + 1
         jb = int(math.floor(u[-1])) + a + 1
         self._keep_from = ja  # phase() may still need any column of this block
         A = self._functionals(ja, jb)
+        phase = None
+        if with_phase:
+            S = self.screen.columns(ja, jb - 1 + self.Lx)
+            X = as_strided(S, shape=(jb - ja, self.Lx * self.ny), strides=(self.ny * 4, 4))
+            whole = np.asarray(self.P @ X.T, dtype=np.float32) * np.float32(RAD500_TO_NM)
+            phase = self._interpolate(whole, ja, u, sub)
+        return self._interpolate(A, ja, u, sub), phase
+
+    def _interpolate(self, A: np.ndarray, ja: int, u: np.ndarray, sub: int) -> np.ndarray:
+        """Columns of ``A`` (whole shifts ja, ja+1, ...) at the fractional shifts ``u``."""
+        a = TIME_TAPS
         out = np.empty((A.shape[0], u.size), dtype=np.float32)
         for t0 in range(0, u.size, sub):
             us = u[t0 : t0 + sub]
@@ -199,6 +213,7 @@ class OpenLoopBlock:
     values: np.ndarray  # (n_func, T) float32
     r0: np.ndarray  # (T,) r0 at 500 nm along the line of sight [m]
     amplitude: np.ndarray  # (T,) phase scale relative to r0_ref
+    phase: np.ndarray | None = None  # (n_points, T) float32 [nm], when asked for
 
 
 class Atmosphere:
@@ -233,11 +248,15 @@ class Atmosphere:
 
     def next_block(
         self, T: int, phase_frames: np.ndarray | None = None, exact: np.ndarray | None = None,
+        every_frame: bool = False,
     ) -> tuple[OpenLoopBlock, dict]:
         """Advance ``T`` frames; optionally the full phase [nm] at some of them (block-relative).
 
         ``exact`` flags, per requested frame, whether the fractional shift is interpolated
         (maps, science images) or taken at the nearest column (fitting-error samples).
+        ``every_frame`` puts the phase at every frame in ``OpenLoopBlock.phase`` (one sparse
+        product per whole-column shift and the same Lanczos interpolation as the
+        functionals); the requested frames are then taken from it.
         """
         frames = self.frame + np.arange(T)
         t_s = self.start_time_s + (frames + 0.5) * self.dt
@@ -246,16 +265,23 @@ class Atmosphere:
         speed = _interp_log(self.cfg.wind_speed_log, t_s, 1.0)
         total = None
         phases: dict[int, np.ndarray] = {}
+        full = None
         for layer in self.layers:
             u = layer.positions(speed, self.dt)
-            v = layer.evaluate(u)
+            v, ph = layer.evaluate(u, with_phase=every_frame)
             total = v if total is None else total + v
-            if phase_frames is not None:
+            if every_frame:
+                full = ph if full is None else full + ph
+            elif phase_frames is not None:
                 for i, f in enumerate(phase_frames):
                     p = layer.phase(float(u[f]), True if exact is None else bool(exact[i]))
                     phases[int(f)] = phases[int(f)] + p if int(f) in phases else p
         total *= amp[None, :].astype(np.float32)
-        for f in phases:
+        if full is not None:
+            full *= amp[None, :].astype(np.float32)
+            for f in (phase_frames if phase_frames is not None else []):
+                phases[int(f)] = full[:, int(f)].astype(np.float64)
+        for f in phases if full is None else []:
             phases[f] *= amp[f]
         self.frame += T
-        return OpenLoopBlock(total, r0, amp), phases
+        return OpenLoopBlock(total, r0, amp, full), phases

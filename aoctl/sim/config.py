@@ -31,10 +31,32 @@ def r0_to_seeing(r0_m: float, wavelength_nm: float = R0_WAVELENGTH_NM) -> float:
     return 0.98 * wavelength_nm * 1e-9 / r0_m / ARCSEC
 
 
-class WFSConfig(Strict):
-    """Pyramid wavefront sensor. ``linear``: signal = gradient averaged over each pupil pixel."""
+class OpticalGainsConfig(Strict):
+    """Optical-gain probing of the diffractive pyramid (``wfs.model: pyramid`` only).
 
-    model: Literal["linear"] = "linear"
+    Every ``every`` frames the sensor's response to ``modes`` probe modes (spread over the
+    controlled ones) is measured by push-pull of ``amplitude_nm`` around the current
+    residual, noise-free and without disturbing the loop; the gain of a mode is the
+    diagonal of CM D_residual. ``compensate`` divides the measured signal of every mode by
+    its gain (interpolated between probes, averaged over the last ``average`` probes), i.e.
+    the command matrix becomes diag(1/g) CM.
+    """
+
+    every: int = Field(0, ge=0, description="frames between probes (0: never)")
+    modes: int = Field(16, ge=2, le=400)
+    amplitude_nm: float = Field(10.0, gt=0, le=200)
+    average: int = Field(5, ge=1, le=1000)
+    compensate: bool = False
+
+
+class WFSConfig(Strict):
+    """Pyramid wavefront sensor.
+
+    ``linear``: signal = gradient averaged over each pupil pixel (fast; blind to optical
+    gains). ``pyramid``: the diffractive modulated pyramid (Fourier optics, ``pyramid.py``).
+    """
+
+    model: Literal["linear", "pyramid"] = "linear"
     band: str = "H"
     wavelength_nm: float = Field(1630.0, gt=0)
     bandwidth_nm: float = Field(290.0, gt=0)
@@ -47,6 +69,26 @@ class WFSConfig(Strict):
     aliasing: bool = Field(
         True, description="False: an ideal modal sensor that sees the DM space only"
     )
+    modulation_points: int = Field(
+        24, ge=4, le=256, description="pyramid: points on the modulation circle"
+    )
+    pupil_sampling: int = Field(
+        2, ge=1, le=4, description="pyramid: pupil samples per WFS pixel across (then binned)"
+    )
+    normalisation: Literal["local", "global"] = Field(
+        "global", description="pyramid: slopes over the pupil pixels' mean flux (local: own)"
+    )
+    optical_gains: OpticalGainsConfig = OpticalGainsConfig()
+
+    @model_validator(mode="after")
+    def _check_model(self) -> WFSConfig:
+        if self.model == "linear" and self.optical_gains.every:
+            raise ValueError("optical_gains.every needs the diffractive sensor (model: pyramid);"
+                             " the linear model has no optical gains")
+        if self.model == "pyramid" and not self.aliasing:
+            raise ValueError("aliasing: false (an ideal modal sensor) exists for model: linear"
+                             " only; the diffractive pyramid always aliases")
+        return self
 
 
 class DMConfig(Strict):

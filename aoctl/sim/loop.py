@@ -13,6 +13,14 @@ loop is linear in the open-loop signal, so the atmosphere is streamed as functio
 A controller that is a linear filter per mode (``modal_filter``, e.g. the integrator) is
 run for a whole block at once: the closed loop is then an exact IIR filter per mode.
 
+With the diffractive pyramid (``AOSystem.linear_sensor`` false) the loop cannot stream the
+measurement: it takes the phase of every frame from the atmosphere, subtracts the DM shape
+w0 c[j - n0] + w1 c[j - n0 - 1] (the frame-averaged command: the exposure's two DM states
+are not imaged separately, a second-order approximation in the command step), and
+measures each frame through the sensor with photon and read noise on the detector:
+y(j) = CM_n (S(j) - S_ref). Optical gains are probed every ``optical_gains.every`` frames
+and, if asked, compensated: y <- diag(1 / g) y.
+
 True residuals: over exposure j the DM shows c[j - n0] for a fraction w0 of the frame
 and c[j - n0 - 1] for w1, so the frame-averaged residual variance in the DM space is
 w0 |a(j) - c[j - n0]|^2 + w1 |a(j) - c[j - n0 - 1]|^2 (a: true KL coefficients).
@@ -29,9 +37,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import lfilter
+from threadpoolctl import threadpool_limits
 
 from ..control.base import Controller, LoopHistory
 from .atmosphere import Atmosphere
+from .optical_gains import OpticalGainProbe
 from .system import AOSystem
 from .telemetry import TelemetryBlock
 
@@ -82,11 +92,22 @@ class ClosedLoop:
         self.n0, self.w0, self.w1 = system.delay_weights()
         self.history = LoopHistory(nm, max(history_frames, self.n0 + 2),
                                    (self.n0, self.w0, self.w1))
-        cov = system.noise_covariance(h_mag)
-        self.noise_chol = (
-            np.linalg.cholesky(cov + 1e-12 * np.trace(cov) / nm * np.eye(nm)).astype(np.float32)
-            if np.any(cov) else None
-        )
+        self.linear = system.linear_sensor
+        self.noise_chol = None
+        if self.linear:
+            cov = system.noise_covariance(h_mag)
+            if np.any(cov):
+                self.noise_chol = np.linalg.cholesky(
+                    cov + 1e-12 * np.trace(cov) / nm * np.eye(nm)).astype(np.float32)
+        else:
+            wfs = system.wfs
+            self.photons = wfs.photons(h_mag, system.area_m2) if system.cfg.wfs.noise else None
+            # DM surface on the pyramid's pupil samples from actuator commands (sparse)
+            self._dm_pupil = (wfs.interp @ system.dm.influence).tocsr()
+            self._og_cfg = system.cfg.wfs.optical_gains
+            self._probes: dict[int, OpticalGainProbe] = {}
+            self._og_frames: list[int] = []
+            self._og_values: list[np.ndarray] = []
         self._fit_var: float | None = None
         self.reference = None if reference is None else np.asarray(reference, float)
         self.opd_every = opd_every if opd_sink is not None else 0
@@ -136,14 +157,17 @@ class ClosedLoop:
         opd_rel = np.nonzero(frames % self.opd_every == 0)[0] if self.opd_every else []
         exact_rel = np.union1d(map_rel, opd_rel)
         want = np.union1d(fit_rel, exact_rel).astype(int)
-        ol, phases = self.atm.next_block(T, want, exact=np.isin(want, exact_rel))
-        m = ol.values[:nm]
-        if self.noise_chol is not None:
-            m = m + self.noise_chol @ self.rng.standard_normal((nm, T), dtype=np.float32)
-        m = np.ascontiguousarray(m.T, dtype=np.float64)  # (T, nm)
-        if self.reference is not None:  # y = CM (S - S_ref)
-            m -= self.reference
-        a = np.ascontiguousarray(ol.values[nm:].T, dtype=np.float64)
+        extra = {} if self.linear else {"every_frame": True}
+        ol, phases = self.atm.next_block(T, want, exact=np.isin(want, exact_rel), **extra)
+        m = None
+        if self.linear:
+            m = ol.values[:nm]
+            if self.noise_chol is not None:
+                m = m + self.noise_chol @ self.rng.standard_normal((nm, T), dtype=np.float32)
+            m = np.ascontiguousarray(m.T, dtype=np.float64)  # (T, nm)
+            if self.reference is not None:  # y = CM (S - S_ref)
+                m -= self.reference
+        a = np.ascontiguousarray(ol.values[-nm:].T, dtype=np.float64)
 
         Y = np.zeros((T, nm))  # measured residual in the controlled modes (zero-padded)
         C = np.empty((T + n0 + 1, nm))  # commands c[start - n0 - 1 .. start + T - 1]
@@ -164,7 +188,9 @@ class ClosedLoop:
             weights = getattr(seg.controller, "cm_weights", None)
             W[lo:hi, : seg.controller.n_modes] = 1.0 if weights is None else weights
             dropped[lo : max(lo, min(hi, seg.start + seg.drop_frames - start))] = True
-            if hasattr(seg.controller, "modal_filter") and self._stroke is None:
+            if not self.linear:
+                self._run_sensor(seg.controller, ol.phase, frames, C, Y, lo, hi)
+            elif hasattr(seg.controller, "modal_filter") and self._stroke is None:
                 self._run_filter(seg.controller, m, C, Y, lo, hi)
             else:
                 self._run_frames(seg.controller, m, C, Y, lo, hi)
@@ -195,6 +221,56 @@ class ClosedLoop:
                 c[:] = self._to_modes @ act
             cmds.push(c)
             C[n0 + 1 + j] = c
+
+    def _run_sensor(self, ctrl: Controller, phase: np.ndarray, frames: np.ndarray,
+                    C, Y, lo: int, hi: int) -> None:
+        """Non-linear sensor path: image, slopes and one controller step per frame."""
+        sysm, wfs = self.system, self.system.wfs
+        n = ctrl.n_modes
+        cm = sysm.command_matrix(n).astype(np.float32)
+        atm = wfs.interp @ phase[:, lo:hi]  # open-loop OPD on the pupil samples
+        og = self._og_cfg
+        probe = self._probe(n) if og.every else None
+        # the pyramid's own threads use both cores; BLAS threads spinning between the small
+        # per-frame products would steal one (measured: 168 -> 237 frames/s with one)
+        with threadpool_limits(1, user_api="blas"):
+            self._sensor_frames(ctrl, atm, frames, C, Y, lo, hi, cm, probe)
+
+    def _sensor_frames(self, ctrl, atm, frames, C, Y, lo, hi, cm, probe) -> None:
+        """Frames lo..hi-1: residual on the pupil samples, image, noise, y = CM (S - S_ref)."""
+        sysm, wfs, og = self.system, self.system.wfs, self._og_cfg
+        n0, w0, w1 = self.n0, self.w0, self.w1
+        cmds, meas = self.history.commands, self.history.measurements
+        s_ref, to_act, n = sysm.reference_slopes, sysm.basis.commands, ctrl.n_modes
+        for j in range(lo, hi):
+            cmd = w0 * C[j + 1] + w1 * C[j]
+            opd = atm[:, j - lo] - self._dm_pupil @ (to_act @ cmd)
+            images = wfs.images(opd)
+            if probe is not None and frames[j] % og.every == 0:
+                self._og_frames.append(int(frames[j]))
+                self._og_values.append(probe.measure(opd))
+            if self.photons is not None:
+                images = wfs.detect(images, self.photons, self.rng)
+            y = cm @ (wfs.slopes(images) - s_ref).astype(np.float32)
+            if probe is not None and og.compensate:
+                y = y * probe.compensation()
+            Y[j, :n] = y
+            meas.push(Y[j])
+            c = ctrl.step(np.asarray(y, dtype=float))
+            if self._stroke is not None:
+                act = np.clip(self._to_act @ c, -self._stroke, self._stroke)
+                c[:] = self._to_modes @ act
+            cmds.push(c)
+            C[n0 + 1 + j] = c
+
+    def _probe(self, n: int) -> OpticalGainProbe:
+        """The optical-gain probe for n controlled modes (one per mode count, kept)."""
+        if n not in self._probes:
+            sysm = self.system
+            self._probes[n] = OpticalGainProbe(sysm.wfs, sysm.basis.shapes,
+                                               sysm.command_matrix(n), sysm.reference_slopes,
+                                               self._og_cfg)
+        return self._probes[n]
 
     def _run_filter(self, ctrl, m, C, Y, lo: int, hi: int) -> None:
         """Block path for a modal linear controller A_i(z) c_i = b_i y_i: exact IIR per mode.
@@ -251,6 +327,17 @@ class ClosedLoop:
             },
             segment=seg_of, dropped=dropped,
         )
+        if not self.linear and self._og_frames:
+            probes = {p.modes.size: p for p in self._probes.values()}
+            blk.gain_frame = np.asarray(self._og_frames, dtype=np.int64)
+            width = max(v.size for v in self._og_values)
+            gains = np.full((len(self._og_values), width), np.nan, dtype=np.float32)
+            modes = np.full((len(self._og_values), width), -1, dtype=np.int32)
+            for r, v in enumerate(self._og_values):
+                gains[r, : v.size] = v
+                modes[r, : v.size] = probes[v.size].modes
+            blk.optical_gains, blk.gain_modes = gains, modes
+            self._og_frames, self._og_values = [], []
         ce = self.rec.command_every
         if ce:
             sel = np.nonzero(frames % ce == 0)[0]
@@ -287,7 +374,7 @@ class ClosedLoop:
             inside = sysm.grid.in_pupil
             P = np.stack([phases[j] for j in samples], axis=1)  # (n_points, k)
             Pin = P[inside] - P[inside].mean(axis=0)
-            kl = sysm.functionals[nm:] @ P
+            kl = sysm.functionals[-nm:] @ P
             values = np.maximum(0.0, np.mean(Pin**2, axis=0) - np.sum(kl**2, axis=0))
             last = 0
             for j, value in zip(samples, values, strict=True):

@@ -12,6 +12,10 @@ linear functional of the open-loop phase:
 With n controlled modes the command matrix is CM_n = pinv(D_n); since the columns of D_n
 lie in the range of D_all, CM_n s = CM_n D_all CM_all s = [I | A_n] (CM_all s) with
 A_n = CM_n D_rest: so the loop streams CM_all s once and reduces it per segment.
+
+The diffractive pyramid (``wfs.model: pyramid``) is not linear: the loop then measures
+every frame through it (``command_matrix(n)`` applied to the slopes minus the reference
+slopes of a flat wavefront), and only the true coefficients are streamed as functionals.
 """
 
 from __future__ import annotations
@@ -26,10 +30,11 @@ from .config import SystemConfig
 from .dm import DeformableMirror, make_dm
 from .grid import PupilGrid, make_grid
 from .modes import ModalBasis, make_kl_basis
+from .pyramid import DiffractivePyramid
 from .turbulence import RAD500_TO_NM, variance_beyond_square
 from .wfs import LinearPyramid, make_linear_pyramid
 
-POKE_NM = 10.0  # push-pull amplitude of the calibration [nm RMS]
+POKE_NM = 10.0  # push-pull amplitude of the calibration [nm RMS]: 0.04 rad at 1.63 um
 
 
 @dataclass
@@ -41,10 +46,17 @@ class AOSystem:
     grid: PupilGrid
     dm: DeformableMirror
     basis: ModalBasis
-    wfs: LinearPyramid
+    wfs: LinearPyramid | DiffractivePyramid
     interaction: np.ndarray  # (n_slopes, n_modes) slopes per nm of mode
     command: np.ndarray  # (n_modes, n_slopes)
+    reference_slopes: np.ndarray | None = None  # S_ref of a flat wavefront (pyramid)
     _reductions: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+    _commands: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+
+    @property
+    def linear_sensor(self) -> bool:
+        """True when the sensor is linear, so the loop can stream it as functionals."""
+        return isinstance(self.wfs, LinearPyramid)
 
     @property
     def n_modes_max(self) -> int:
@@ -63,14 +75,28 @@ class AOSystem:
 
     @cached_property
     def functionals(self) -> np.ndarray:
-        """(2 n_modes, n_points): WFS-measured then true modal coefficients per nm of OPD."""
-        w_meas = self.command @ self.wfs.operator.toarray()
+        """(2 n_modes, n_points): WFS-measured then true modal coefficients per nm of OPD.
+
+        With the diffractive pyramid only the true coefficients (n_modes, n_points): the
+        measurement is made frame by frame. The true ones are always the last n_modes rows.
+        """
         inside = self.grid.in_pupil
         w_true = np.zeros((self.n_modes_max, self.grid.n_points))
         w_true[:, inside] = self.basis.shapes[inside].T / inside.sum()
+        if not self.linear_sensor:
+            return w_true
+        w_meas = self.command @ self.wfs.operator.toarray()
         if not self.cfg.wfs.aliasing:
             w_meas = w_true.copy()
         return np.vstack([w_meas, w_true])
+
+    def command_matrix(self, n_modes: int) -> np.ndarray:
+        """CM_n = pinv(D_n): modal coefficients of the n controlled modes from the slopes."""
+        if n_modes >= self.n_modes_max:
+            return self.command
+        if n_modes not in self._commands:
+            self._commands[n_modes] = np.linalg.pinv(self.interaction[:, :n_modes])
+        return self._commands[n_modes]
 
     def reduction(self, n_modes: int) -> np.ndarray:
         """A_n (n, n_max - n): measured coefficients of n controlled modes from all of them."""
@@ -81,10 +107,15 @@ class AOSystem:
         return self._reductions[n_modes]
 
     def noise_covariance(self, h_mag: float) -> np.ndarray:
-        """Covariance [nm^2] of the WFS noise on the measured modal coefficients (all modes)."""
-        sigma = self.wfs.slope_noise_nm(h_mag, self.area_m2)
-        if not self.cfg.wfs.aliasing:  # an ideal modal sensor: same noise level per slope
-            pass
+        """Covariance [nm^2] of the WFS noise on the measured modal coefficients (all modes).
+
+        The budget for uniformly lit pupil pixels (the pyramid's detector noise is drawn
+        frame by frame instead; this is what a controller may assume).
+        """
+        if self.linear_sensor:
+            sigma = self.wfs.slope_noise_nm(h_mag, self.area_m2)
+        else:
+            sigma = self.wfs.slope_noise(h_mag, self.area_m2)
         return sigma**2 * (self.command @ self.command.T)
 
     def modal_gains(self, n_modes: int, gain: float, lo_gain: float, ho_gain: float,
@@ -132,10 +163,17 @@ def build_system(cfg: SystemConfig, L0: float) -> AOSystem:
     dm = make_dm(grid.xy, cfg.diameter_m, cfg.dm.actuators_across, cfg.dm.coupling,
                  cfg.dm.illuminated_margin)
     basis = make_kl_basis(grid, dm.influence.toarray(), L0)
-    wfs = make_linear_pyramid(grid, cfg.wfs, cfg.frame_rate_hz)
-    # push-pull calibration of every mode through the sensor
+    wfs: LinearPyramid | DiffractivePyramid
+    if cfg.wfs.model == "pyramid":
+        wfs = DiffractivePyramid(grid, cfg.wfs, cfg.frame_rate_hz)
+        reference = wfs.measure(np.zeros(grid.n_points))  # S_ref: flat wavefront
+    else:
+        wfs = make_linear_pyramid(grid, cfg.wfs, cfg.frame_rate_hz)
+        reference = None
+    # push-pull calibration of every mode through the sensor (noise-free, as on the bench
+    # with a bright source): D = (S(+a m) - S(-a m)) / 2a, a = POKE_NM
     push = wfs.measure(POKE_NM * basis.shapes)
     pull = wfs.measure(-POKE_NM * basis.shapes)
     D = np.asarray((push - pull) / (2.0 * POKE_NM))
     CM = np.linalg.pinv(D)
-    return AOSystem(cfg, L0, grid, dm, basis, wfs, D, CM)
+    return AOSystem(cfg, L0, grid, dm, basis, wfs, D, CM, reference)

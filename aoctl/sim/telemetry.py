@@ -33,6 +33,7 @@ class TelemetryBlock:
     ``commands`` are DM actuator commands [nm] every ``command_every`` frames
     (frames in ``command_frame``); ``dm_maps`` / ``residual_maps`` are 2-D images for
     playback (actuator grid and pupil grid, NaN outside the pupil) at ``map_frame``.
+    ``optical_gains`` are the diffractive pyramid's probed gains (see ``optical_gains.py``).
     """
 
     frame: np.ndarray  # int64 (n,)
@@ -45,6 +46,11 @@ class TelemetryBlock:
     map_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     dm_maps: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 0), np.float32))
     residual_maps: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 0), np.float32))
+    # optical gains of the diffractive pyramid at ``gain_frame``: g of the probed modes
+    # (``gain_modes``, KL indices from 0; -1 pads when a segment probes fewer modes)
+    gain_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    optical_gains: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.float32))
+    gain_modes: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.int32))
 
     @property
     def n(self) -> int:

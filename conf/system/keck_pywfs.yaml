@@ -12,7 +12,7 @@ screen_oversampling: 1      # phase points per WFS pixel: 0.25 m at 40 px across
 fitting_sample_every: 50    # frames between exact whole-pupil fitting-error evaluations
 block_frames: 1000          # frames simulated per block (telemetry granularity)
 wfs:
-  model: linear
+  model: linear             # linear (fast gradient model) | pyramid (diffractive, Fourier optics)
   band: H                   # PyWFS works in H band (paper Sec. 2)
   wavelength_nm: 1630.0
   bandwidth_nm: 290.0
@@ -23,6 +23,16 @@ wfs:
   excess_noise_factor: 1.0
   noise: true
   aliasing: true
+  # the diffractive pyramid only (model: pyramid):
+  modulation_points: 24     # points on the modulation circle (the paper's authors' Keck simulation)
+  pupil_sampling: 2         # pupil samples per WFS pixel across, binned to 40 px on the detector
+  normalisation: global     # slopes: differences of the four pupils over their mean flux (local: per pixel)
+  optical_gains:
+    every: 0                # frames between optical-gain probes (0: none)
+    modes: 16               # probe modes, log-spaced over the controlled ones
+    amplitude_nm: 10.0      # push-pull amplitude of a probe
+    average: 5              # probes averaged for compensation
+    compensate: false       # CM -> diag(1/g) CM
 dm:
   actuators_across: 21      # 21x21 Xinetics DM (paper Sec. 2)
   coupling: 0.3
