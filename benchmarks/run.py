@@ -124,6 +124,7 @@ BENCHMARKS = {
     "rlmmse": _lazy("predictors", "bench_rlmmse"),
     "science": _lazy("science", "bench_science"),
     "sweep": _lazy("sweep", "bench_sweep"),
+    "pyramid": _lazy("pyramid", "bench_pyramid"),
 }
 
 

@@ -158,3 +158,43 @@ def test_sigkill_mid_run_leaves_readable_running_file(tmp_path: Path) -> None:
     np.testing.assert_array_equal(d["series"]["wfs_rms_nm"], expected)
     assert d["commands"].shape == (written // 10, 349)
     assert d["map_frame"].size == written // 100 and np.isfinite(d["dm_maps"][:, 1:, :]).all()
+
+
+def test_optical_gains_round_trip_and_rerun(tmp_path: Path) -> None:
+    """The diffractive pyramid's probed gains: rows aligned with ``gain_frame`` in HDF5
+    (absent from some blocks), and one rerun scalar series per probed mode."""
+    segments, blocks = _three_blocks()
+    modes = np.array([[0, 3, 40]] * 2, dtype=np.int32)
+    gains = [np.array([[0.9, 0.8, 0.7], [0.95, 0.85, 0.75]], np.float32),
+             np.array([[0.5, 0.6, 0.65], [0.55, 0.61, 0.66]], np.float32)]
+    for b, g, f0 in zip((blocks[0], blocks[2]), gains, (0, 2000), strict=True):
+        b.gain_frame = np.array([f0, f0 + 500], np.int64)
+        b.optical_gains, b.gain_modes = g, modes
+    path = tmp_path / "telemetry.h5"
+    with HDF5Recorder(path, RUN_ATTRS) as rec:
+        rec.begin_dataset("0", {}, 3000, segments)
+        for block in blocks:
+            rec.write(block)
+        rec.end_dataset("complete")
+    d = read_dataset(path, "0")
+    np.testing.assert_array_equal(d["gain_frame"], [0, 500, 2000, 2500])
+    np.testing.assert_array_equal(d["optical_gains"], np.concatenate(gains))
+    np.testing.assert_array_equal(d["gain_modes"], np.concatenate([modes, modes]))
+
+    from collections import Counter
+
+    from rerun.chunk import RrdReader
+
+    from aoctl.record.rerun_rec import RerunRecorder, new_recording_id
+    rrd = tmp_path / "recording.rrd"
+    with RerunRecorder(rrd, new_recording_id("test-run"), "test-run") as rec:
+        rec.begin_dataset("0", {}, 3000, segments)
+        for block in blocks:
+            rec.write(block)
+        rec.end_dataset("complete")
+    rows: Counter = Counter()
+    for chunk in RrdReader(rrd).stream():
+        if not chunk.is_static:
+            rows[chunk.entity_path] += chunk.num_rows
+    for mode in (0, 3, 40):  # one series per probed mode, one row per probe
+        assert rows[f"/datasets/0/optical_gains/mode_{mode:03d}"] == 4

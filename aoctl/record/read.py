@@ -40,7 +40,8 @@ def read_dataset(path: str | Path, name: str, *, maps: bool = True) -> dict[str,
     attributes given to ``begin_dataset``), ``segments`` (list of dicts), ``units``,
     ``frame``, ``time_s``, ``segment``, ``dropped``, ``series`` (name -> float32 array)
     and, with ``maps``, ``command_frame``, ``commands``, ``map_frame``, ``dm_maps``,
-    ``residual_maps`` (empty arrays when the loop recorded none).
+    ``residual_maps``, ``gain_frame``, ``optical_gains``, ``gain_modes`` (empty arrays when
+    the loop recorded none; optical gains come from the diffractive pyramid only).
     """
     with h5py.File(path, "r") as f:
         if name not in f.get("datasets", {}):
@@ -63,6 +64,9 @@ def read_dataset(path: str | Path, name: str, *, maps: bool = True) -> dict[str,
             out["command_frame"], out["commands"] = _rows(g, "command_frame", ("commands",), last)
             out["map_frame"], out["dm_maps"], out["residual_maps"] = _rows(
                 g, "map_frame", ("dm_maps", "residual_maps"), last
+            )
+            out["gain_frame"], out["optical_gains"], out["gain_modes"] = _rows(
+                g, "gain_frame", ("optical_gains", "gain_modes"), last
             )
     return out
 

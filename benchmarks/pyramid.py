@@ -1,0 +1,118 @@
+"""Diffractive-pyramid benchmark: the Keck closed loop measured by the Fourier-optics PyWFS.
+
+    python benchmarks/run.py pyramid
+    python benchmarks/pyramid.py --frames 2000
+
+The Keck configuration of issue 7: 40 px across (80 x 80 pupil samples binned 2 x 2),
+24 modulation points on a 5 lambda/D circle, 21 x 21 DM, 300 controlled modes, the
+paper's integrator, KAON 303 (experiments/bench-integrator.yaml with ``wfs.model:
+pyramid``), photon and read noise at H = 8. Lines (JSON):
+
+* ``pyramid``: closed-loop frames/s on two threads; baseline: the same loop with the
+  textbook sensor (a loop over the modulation points, one complex128 FFT pair each);
+* ``pyramid_1thread``: the same on one thread (the peers' figures were one thread:
+  HCIPy 51-60 frames/s with 12 points, OOPAO 57-60 with 32, per issue 7);
+* ``pyramid_sensor``: sensor images/s alone, fast (two threads) against textbook.
+
+One BLAS thread, as the other benchmarks.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from aoctl.control.config import IntegratorConfig  # noqa: E402
+from aoctl.control.integrator import LeakyIntegrator  # noqa: E402
+from aoctl.plan import load_plan  # noqa: E402
+from aoctl.sim.atmosphere import Atmosphere  # noqa: E402
+from aoctl.sim.loop import ClosedLoop, Recording, Segment  # noqa: E402
+from aoctl.sim.pyramid import DiffractivePyramid  # noqa: E402
+from aoctl.sim.system import build_system  # noqa: E402
+
+
+def emit(name: str, value: float, unit: str, baseline: float, ratio: float, **extra) -> None:
+    """Print one benchmark line."""
+    print(json.dumps({"name": name, "value": round(value, 4), "unit": unit,
+                      "baseline": round(baseline, 4), "ratio": round(ratio, 3), **extra}),
+          flush=True)
+
+
+class Textbook:
+    """The sensor with its images computed by the textbook loop over modulation points."""
+
+    def __init__(self, wfs: DiffractivePyramid) -> None:
+        self._wfs = wfs
+
+    def __getattr__(self, name: str):
+        return getattr(self._wfs, name)
+
+    def images(self, opd_samples: np.ndarray) -> np.ndarray:
+        return self._wfs.intensity_textbook(opd_samples)
+
+
+def _loop_fps(system, plan, n_frames: int, warmup: int, seed: int = 1) -> float:
+    rng = np.random.default_rng(seed)
+    atm = Atmosphere(plan.atmosphere, system.grid.xy, system.grid.pitch,
+                     system.functionals.astype(np.float32), plan.system.frame_rate_hz, rng)
+    gains = system.modal_gains(300, 0.4, 1.0, 0.4, 5.0)
+    ctrl = LeakyIntegrator(IntegratorConfig(gain=0.4, modes=300), gains, system.n_modes_max)
+    loop = ClosedLoop(system, atm, 8.0, rng, Recording(command_every=10, map_every=0))
+    loop.settle(ctrl, warmup)
+    t0 = time.perf_counter()
+    for _ in loop.run([Segment(0, n_frames, ctrl)], block_frames=min(500, n_frames)):
+        pass
+    return n_frames / (time.perf_counter() - t0)
+
+
+def bench_pyramid(args) -> None:
+    """Closed-loop frames/s with the diffractive pyramid against the textbook sensor."""
+    n = getattr(args, "pyramid_frames", None) or 2000
+    loaded = load_plan(ROOT / "experiments" / "bench-integrator.yaml",
+                       ["system.wfs.model=pyramid"])
+    plan = loaded.plan
+    system = build_system(plan.system, plan.atmosphere.L0_m)
+    wfs = system.wfs
+    info = {"modulation_points": len(wfs.offsets), "pupil_samples": wfs.P,
+            "fft_size": wfs.N, "modes": 300, "frames": n}
+    fast = _loop_fps(system, plan, n, 100)
+    system.wfs = Textbook(wfs)
+    slow = _loop_fps(system, plan, max(20, n // 50), 5)
+    emit("pyramid", fast, "frames/s", slow, fast / slow, threads=2, **info)
+    system.wfs = DiffractivePyramid(system.grid, plan.system.wfs, plan.system.frame_rate_hz,
+                                    threads=1)
+    one = _loop_fps(system, plan, max(200, n // 4), 20)
+    emit("pyramid_1thread", one, "frames/s", slow, one / slow, threads=1, **info)
+    opd = np.random.default_rng(0).standard_normal(wfs.n_illuminated) * 100.0
+    t0 = time.perf_counter()
+    for _ in range(200):
+        wfs.images(opd)
+    fast_img = 200 / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    for _ in range(10):
+        wfs.intensity_textbook(opd)
+    slow_img = 10 / (time.perf_counter() - t0)
+    emit("pyramid_sensor", fast_img, "images/s", slow_img, fast_img / slow_img, threads=2,
+         **{k: v for k, v in info.items() if k not in ("modes", "frames")})
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--frames", type=int, default=2000, dest="pyramid_frames")
+    bench_pyramid(p.parse_args())
+
+
+if __name__ == "__main__":
+    main()
