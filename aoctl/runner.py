@@ -268,8 +268,15 @@ def _summarise(
     h5 = run_dir / "telemetry.h5"
     rows = ratio_rows(h5)
     _add_intervals(rows, h5, plan, science, run_dir)
-    extra = {"message": message} if message else None
-    summary = build_summary(plan.name, status, plan.seed, rows, extra)
+    extra = {"message": message} if message else {}
+    if plan.system.wfs.optical_gains.every:
+        from .metrics.optical_gains import optical_gain_table, plot_optical_gains
+
+        gains = optical_gain_table(h5)
+        if gains:
+            extra["optical_gains"] = gains
+            plot_optical_gains(gains, run_dir / "optical_gains.png")
+    summary = build_summary(plan.name, status, plan.seed, rows, extra or None)
     write_summary(run_dir, summary)
     try:
         plot_rms_timeseries(h5, run_dir / "rms_timeseries.png")

@@ -157,6 +157,17 @@ def render_markdown(summary: Mapping[str, Any]) -> str:
     lines += _md_table(head, body)
     lines += ["", "WFS: residual RMS as the WFS measures it (controlled modes). True: residual "
               "RMS over the whole pupil, including fitting error, where sampled."]
+    gains = summary.get("optical_gains") or {}
+    if gains:
+        lines += ["", "## Optical gains of the diffractive pyramid", "",
+                  "g = [CM D_residual]_ii by noise-free push-pull around the live residual "
+                  "(1 on a flat wavefront); mean over the probes in each segment.", ""]
+        head = ["Dataset", "Segment", "Probes", "Mean g", "g first mode", "g last mode"]
+        body = [[name, seg["label"], str(seg["probes"]), fmt(seg.get("mean_all"), 3),
+                 fmt(seg["mean"][0], 3) if seg["probes"] else "—",
+                 fmt(seg["mean"][-1], 3) if seg["probes"] else "—"]
+                for name, segs in gains.items() for seg in segs]
+        lines += _md_table(head, body)
     return "\n".join(lines) + "\n"
 
 
