@@ -69,8 +69,9 @@ class WFSConfig(Strict):
     aliasing: bool = Field(
         True, description="False: an ideal modal sensor that sees the DM space only"
     )
-    modulation_points: int = Field(
-        24, ge=4, le=256, description="pyramid: points on the modulation circle"
+    modulation_points: int | None = Field(
+        None, ge=4, le=512,
+        description="pyramid: points on the modulation circle (null: spacing <= lambda/3D)",
     )
     pupil_sampling: int = Field(
         2, ge=1, le=4, description="pyramid: pupil samples per WFS pixel across (then binned)"
@@ -79,6 +80,20 @@ class WFSConfig(Strict):
         "global", description="pyramid: slopes over the pupil pixels' mean flux (local: own)"
     )
     optical_gains: OpticalGainsConfig = OpticalGainsConfig()
+
+    def modulation_point_count(self) -> int:
+        """Points on the modulation circle: ``modulation_points``, or by default the smallest
+        multiple of 4 spacing them at most lambda/(3D) along the circle (96 at 5 lambda/D).
+
+        The small-signal response comes from the points whose PSF straddles a pyramid
+        edge; with coarser spacing no point lies within the edge's line-spread function
+        (~lambda/D wide) and the tip/tilt gain swings with the points' placement: 24
+        points give 0.60 or 1.60 of the converged tip gain depending on the circle's phase,
+        32 give 1.10, 96 give 1.02 (interaction matrix within 2.3 % of 192 points).
+        """
+        if self.modulation_points is not None:
+            return self.modulation_points
+        return 4 * math.ceil(2.0 * math.pi * self.modulation_lod * 3.0 / 4.0 - 1e-9)
 
     @model_validator(mode="after")
     def _check_model(self) -> WFSConfig:

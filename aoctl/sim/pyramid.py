@@ -18,16 +18,25 @@ Per frame, with the residual OPD on the simulator's pupil grid:
    bottom, as the linear sensor's gradients), I the mean flux of a pupil pixel over the
    four images (``normalisation: global``) or the pixel's own (``local``).
 
-Modulating the PSF on the pyramid by an offset delta is the same, for the detector
-intensity, as shifting the pyramid by -delta under a still PSF (the two fields differ by a
-tilt in the detector plane), so the shifted masks M(u + delta_k) are computed once,
-analytically (sub-pixel offsets are exact). The mask is separable,
-exp(i a |u_x + d_x|) exp(i a |u_y + d_y|), so the inverse transform runs along y once per
-distinct d_y (points mirrored about the y axis share it: 12 for 24 points) and along x once
-per point, only over the rows of the pupil images; the points are split between two
+Modulating the PSF on the pyramid by an offset delta is, in the continuum, the same for
+the detector intensity as shifting the pyramid by -delta under a still PSF (the two fields
+differ by a tilt in the detector plane), so the shifted masks M(u + delta_k) are computed
+once, analytically. On the sampled focal plane (2.4 samples per lambda/D) the two are not
+identical for non-integer offsets: the mask's kinks fall between samples. A flat wavefront
+then gives small reference slopes (RMS 0.015 with 96 points, mirror-antisymmetric; exactly
+0 for the textbook form and for integer offsets), subtracted as S_ref; the push-pull
+interaction matrix agrees with the textbook form's within 5 % (1-2 % at 96 points).
+The mask is separable, exp(i a |u_x + d_x|) exp(i a |u_y + d_y|), so the inverse transform
+runs along y once per distinct d_y (points mirrored about the y axis share it) and along x
+once per point, only over the rows of the pupil images; the points are split between two
 threads. The textbook form (tilt the pupil field per point, one 2-D FFT pair each) is
-``intensity_textbook`` and is the benchmark's baseline; the two differ only in how light
-beyond the periodic focal plane's edge (+-P/2 lambda/D) wraps around.
+``intensity_textbook`` and is the benchmark's baseline.
+
+The number of points defaults to a spacing of at most lambda/(3D) along the circle (96 at
+5 lambda/D, ``WFSConfig.modulation_point_count``): the small-signal response comes from the
+points whose PSF straddles an edge, and with the 24 points of the paper's authors' Keck
+simulation the tip/tilt gain is 0.6 or 1.6 of the converged one depending on where the
+points sit.
 """
 
 from __future__ import annotations
@@ -101,7 +110,7 @@ class DiffractivePyramid:
         self.wavenumber = 2.0 * math.pi / cfg.wavelength_nm  # rad per nm of OPD
         self.interp, self.pupil_index = _pupil_sampling(grid, n_pix, p, self.origin, N)
         if offsets is None:
-            offsets = modulation_offsets(cfg.modulation_lod, cfg.modulation_points,
+            offsets = modulation_offsets(cfg.modulation_lod, cfg.modulation_point_count(),
                                          self.samples_per_lod)
         offsets = np.asarray(offsets, dtype=float)
         w = np.full(len(offsets), 1.0 / len(offsets)) if weights is None else np.asarray(weights)

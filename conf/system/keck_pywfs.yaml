@@ -24,7 +24,7 @@ wfs:
   noise: true
   aliasing: true
   # the diffractive pyramid only (model: pyramid):
-  modulation_points: 24     # points on the modulation circle (the paper's authors' Keck simulation)
+  modulation_points: null   # points on the modulation circle; null: spacing <= lambda/3D (96 at 5 lambda/D)
   pupil_sampling: 2         # pupil samples per WFS pixel across, binned to 40 px on the detector
   normalisation: global     # slopes: differences of the four pupils over their mean flux (local: per pixel)
   optical_gains:
