@@ -138,3 +138,20 @@ def test_a_plan_selects_the_sensor_by_override():
                        ["system.wfs.model=pyramid", "system.wfs.modulation_points=16"])
     assert loaded.plan.system.wfs.model == "pyramid"
     assert loaded.plan.system.wfs.modulation_points == 16
+
+
+def test_pyramid_rejects_bad_modulation_weights_and_odd_sampling():
+    """Weights must be finite, non-negative and not all zero (a negative one made every
+    image NaN); a failed construction leaves nothing to clean up."""
+    from aoctl.sim.grid import make_grid
+    from aoctl.sim.pyramid import DiffractivePyramid
+
+    grid = make_grid(10.0, 20, 1, 0.0)
+    cfg = WFSConfig(model="pyramid", pixels_across=20, modulation_lod=2.5)
+    offsets = np.array([[3.0, 1.0], [-3.0, -1.0], [1.0, 3.0]])
+    for weights in ([0.6, 0.6, -0.2], [0.0, 0.0, 0.0], [1.0, np.nan, 1.0], [1.0, 1.0]):
+        with pytest.raises(ValueError, match="weights"):
+            DiffractivePyramid(grid, cfg, 1000.0, offsets=offsets, weights=np.array(weights))
+    with pytest.raises(ValueError, match="even"):
+        DiffractivePyramid(make_grid(10.0, 21, 1, 0.0),
+                           WFSConfig(model="pyramid", pixels_across=21, pupil_sampling=1), 1000.0)

@@ -92,6 +92,7 @@ class DiffractivePyramid:
         offsets: np.ndarray | None = None, weights: np.ndarray | None = None,
         threads: int | None = None, fft_size: int | None = None,
     ) -> None:
+        self._pool = None  # set below; close() and __del__ must work if construction fails
         self.cfg = cfg
         self.diameter = grid.diameter
         self.frame_rate_hz = frame_rate_hz
@@ -113,7 +114,13 @@ class DiffractivePyramid:
             offsets = modulation_offsets(cfg.modulation_lod, cfg.modulation_point_count(),
                                          self.samples_per_lod)
         offsets = np.asarray(offsets, dtype=float)
-        w = np.full(len(offsets), 1.0 / len(offsets)) if weights is None else np.asarray(weights)
+        if offsets.ndim != 2 or offsets.shape[1] != 2 or not len(offsets):
+            raise ValueError("offsets must be a non-empty (n, 2) array of focal positions")
+        w = (np.full(len(offsets), 1.0 / len(offsets)) if weights is None
+             else np.asarray(weights, dtype=float))
+        if w.shape != (len(offsets),) or np.any(~np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
+            raise ValueError("weights must be one finite, non-negative value per offset, "
+                             "with a positive sum")
         w = w / w.sum()
         self.offsets, self.weights = offsets, w
         self.n_illuminated = self.pupil_index.size
@@ -286,7 +293,8 @@ class DiffractivePyramid:
             self._pool = None
 
     def __del__(self) -> None:
-        self.close()
+        if getattr(self, "_pool", None) is not None:
+            self.close()
 
 
 def _ifft_inplace(a: np.ndarray, axis: int) -> np.ndarray:
