@@ -268,7 +268,9 @@ def _summarise(
     h5 = run_dir / "telemetry.h5"
     rows = ratio_rows(h5)
     _add_intervals(rows, h5, plan, science, run_dir)
-    extra = {"message": message} if message else {}
+    extra: dict[str, Any] = {"wfs_model": plan.system.wfs.model}
+    if message:
+        extra["message"] = message
     if plan.system.wfs.optical_gains.every:
         from .metrics.optical_gains import optical_gain_table, plot_optical_gains
 
@@ -276,7 +278,7 @@ def _summarise(
         if gains:
             extra["optical_gains"] = gains
             plot_optical_gains(gains, run_dir / "optical_gains.png")
-    summary = build_summary(plan.name, status, plan.seed, rows, extra or None)
+    summary = build_summary(plan.name, status, plan.seed, rows, extra)
     write_summary(run_dir, summary)
     try:
         plot_rms_timeseries(h5, run_dir / "rms_timeseries.png")

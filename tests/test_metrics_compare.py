@@ -110,3 +110,16 @@ def test_killed_run_is_summarised_from_telemetry(tmp_path: Path) -> None:
 def test_unknown_format_is_refused(runs: tuple[Path, Path]) -> None:
     with pytest.raises(ValueError, match="fmt"):
         compare_runs(*runs, "xml")
+
+
+def test_the_sensor_of_each_run_is_shown(tmp_path: Path) -> None:
+    """Runs say which wavefront sensor they used (a linear-vs-diffractive comparison)."""
+    a, b = _make_run(tmp_path, "a", (80, 5)), _make_run(tmp_path, "b", (90, 8))
+    for run, model in ((a, "linear"), (b, "pyramid")):
+        summary = json.loads((run / "summary.json").read_text())
+        write_summary(run, {**summary, "wfs_model": model})
+    md = compare_runs(a, b, "markdown")
+    assert "(complete, wfs linear)" in md and "(complete, wfs pyramid)" in md
+    table = compare_runs(a, b, "table")
+    assert "wfs linear" in table and "wfs pyramid" in table
+    assert json.loads(compare_runs(a, b, "json"))["wfs_b"] == "pyramid"

@@ -69,6 +69,7 @@ def compare_summaries(run_a: Path, run_b: Path) -> dict[str, Any]:
         })
     return {"run_a": str(run_a), "run_b": str(run_b), "status_a": sa.get("status"),
             "status_b": sb.get("status"), "plan_a": sa.get("plan"), "plan_b": sb.get("plan"),
+            "wfs_a": sa.get("wfs_model"), "wfs_b": sb.get("wfs_model"),
             "warnings": warnings, "datasets": pairs}
 
 
@@ -138,7 +139,8 @@ def _rows(result: dict[str, Any]) -> list[list[str]]:
 
 
 def _table(result: dict[str, Any]) -> str:
-    table = Table(title=Text(f"A = {result['run_a']}\nB = {result['run_b']}"))
+    table = Table(title=Text(f"A = {result['run_a']}{_wfs(result, 'a')}\n"
+                             f"B = {result['run_b']}{_wfs(result, 'b')}"))
     for column in ("Dataset", "Run", *_HEADERS):
         table.add_column(Text(column), justify="left" if column in ("Dataset", "Run") else "right")
     for row in _rows(result):
@@ -147,10 +149,16 @@ def _table(result: dict[str, Any]) -> str:
     return "\n".join(lines) + ("\n" if lines else "") + render_rich(table, width=140)
 
 
+def _wfs(result: dict[str, Any], run: str, sep: str = " ") -> str:
+    """`` wfs pyramid`` when the summary says which sensor ran (older runs do not)."""
+    model = result.get(f"wfs_{run}")
+    return f"{sep}wfs {model}" if model else ""
+
+
 def _markdown(result: dict[str, Any]) -> str:
     lines = [f"> **warning:** {w}" for w in result["warnings"]]
-    lines += [f"A: `{result['run_a']}` ({result['status_a']}), "
-              f"B: `{result['run_b']}` ({result['status_b']})", ""]
+    lines += [f"A: `{result['run_a']}` ({result['status_a']}{_wfs(result, 'a', ', ')}), "
+              f"B: `{result['run_b']}` ({result['status_b']}{_wfs(result, 'b', ', ')})", ""]
     head = ["Dataset", "Run", *_HEADERS]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(row) + " |" for row in _rows(result)]
