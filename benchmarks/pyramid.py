@@ -4,9 +4,11 @@
     python benchmarks/pyramid.py --frames 2000
 
 The Keck configuration of issue 7: 40 px across (80 x 80 pupil samples binned 2 x 2),
-24 modulation points on a 5 lambda/D circle, 21 x 21 DM, 300 controlled modes, the
-paper's integrator, KAON 303 (experiments/bench-integrator.yaml with ``wfs.model:
-pyramid``), photon and read noise at H = 8. Lines (JSON):
+24 modulation points on a 5 lambda/D circle (the paper's authors' number), 21 x 21 DM,
+300 controlled modes, the paper's integrator, KAON 303 (experiments/bench-integrator.yaml
+with ``wfs.model: pyramid``), photon and read noise at H = 8; then the same with the
+default number of points (96: spacing <= lambda/3D, what the physics tests need). Lines
+(JSON), for each:
 
 * ``pyramid``: closed-loop frames/s on two threads; baseline: the same loop with the
   textbook sensor (a loop over the modulation points, one complex128 FFT pair each);
@@ -78,34 +80,43 @@ def _loop_fps(system, plan, n_frames: int, warmup: int, seed: int = 1) -> float:
 
 
 def bench_pyramid(args) -> None:
-    """Closed-loop frames/s with the diffractive pyramid against the textbook sensor."""
+    """Closed-loop frames/s with the diffractive pyramid against the textbook sensor, for the
+    issue's Keck configuration (24 modulation points) and for the default (96)."""
     n = getattr(args, "pyramid_frames", None) or 2000
-    loaded = load_plan(ROOT / "experiments" / "bench-integrator.yaml",
-                       ["system.wfs.model=pyramid"])
-    plan = loaded.plan
-    system = build_system(plan.system, plan.atmosphere.L0_m)
-    wfs = system.wfs
-    info = {"modulation_points": len(wfs.offsets), "pupil_samples": wfs.P,
-            "fft_size": wfs.N, "modes": 300, "frames": n}
-    fast = _loop_fps(system, plan, n, 100)
-    system.wfs = Textbook(wfs)
-    slow = _loop_fps(system, plan, max(20, n // 50), 5)
-    emit("pyramid", fast, "frames/s", slow, fast / slow, threads=2, **info)
-    system.wfs = DiffractivePyramid(system.grid, plan.system.wfs, plan.system.frame_rate_hz,
-                                    threads=1)
-    one = _loop_fps(system, plan, max(200, n // 4), 20)
-    emit("pyramid_1thread", one, "frames/s", slow, one / slow, threads=1, **info)
-    opd = np.random.default_rng(0).standard_normal(wfs.n_illuminated) * 100.0
-    t0 = time.perf_counter()
-    for _ in range(200):
-        wfs.images(opd)
-    fast_img = 200 / (time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    for _ in range(10):
-        wfs.intensity_textbook(opd)
-    slow_img = 10 / (time.perf_counter() - t0)
-    emit("pyramid_sensor", fast_img, "images/s", slow_img, fast_img / slow_img, threads=2,
-         **{k: v for k, v in info.items() if k not in ("modes", "frames")})
+    for points in (24, None):
+        overrides = ["system.wfs.model=pyramid"]
+        if points is not None:
+            overrides.append(f"system.wfs.modulation_points={points}")
+        plan = load_plan(ROOT / "experiments" / "bench-integrator.yaml", overrides).plan
+        system = build_system(plan.system, plan.atmosphere.L0_m)
+        wfs = system.wfs
+        scale = len(wfs.offsets) / 24  # frames in proportion to the cost
+        info = {"modulation_points": len(wfs.offsets), "pupil_samples": wfs.P,
+                "fft_size": wfs.N, "modes": 300}
+        frames = max(200, int(n / scale))
+        fast = _loop_fps(system, plan, frames, 100)
+        system.wfs = Textbook(wfs)
+        slow = _loop_fps(system, plan, max(10, int(n / 50 / scale)), 5)
+        emit("pyramid", fast, "frames/s", slow, fast / slow, threads=2, frames=frames, **info)
+        system.wfs = DiffractivePyramid(system.grid, plan.system.wfs,
+                                        plan.system.frame_rate_hz, threads=1)
+        one = _loop_fps(system, plan, max(100, frames // 4), 20)
+        emit("pyramid_1thread", one, "frames/s", slow, one / slow, threads=1,
+             frames=max(100, frames // 4), **info)
+        system.wfs.close()
+        opd = np.random.default_rng(0).standard_normal(wfs.n_illuminated) * 100.0
+        reps = max(20, int(200 / scale))
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            wfs.images(opd)
+        fast_img = reps / (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for _ in range(max(3, int(10 / scale))):
+            wfs.intensity_textbook(opd)
+        slow_img = max(3, int(10 / scale)) / (time.perf_counter() - t0)
+        emit("pyramid_sensor", fast_img, "images/s", slow_img, fast_img / slow_img, threads=2,
+             **{k: v for k, v in info.items() if k != "modes"})
+        wfs.close()
 
 
 def main() -> None:

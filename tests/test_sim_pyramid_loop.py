@@ -155,3 +155,19 @@ def test_pyramid_rejects_bad_modulation_weights_and_odd_sampling():
     with pytest.raises(ValueError, match="even"):
         DiffractivePyramid(make_grid(10.0, 21, 1, 0.0),
                            WFSConfig(model="pyramid", pixels_across=21, pupil_sampling=1), 1000.0)
+
+
+def test_images_do_not_depend_on_the_thread_count():
+    """The points are always summed in the same two shares: one thread or two give the
+    same bits (runs are reproducible across machines with different core counts)."""
+    from aoctl.sim.grid import make_grid
+    from aoctl.sim.pyramid import DiffractivePyramid
+
+    grid = make_grid(10.0, 20, 1, 0.0)
+    cfg = WFSConfig(model="pyramid", pixels_across=20, modulation_lod=2.5)
+    one = DiffractivePyramid(grid, cfg, 1000.0, threads=1)
+    two = DiffractivePyramid(grid, cfg, 1000.0, threads=2)
+    opd = np.random.default_rng(1).standard_normal(one.n_illuminated) * 80.0
+    np.testing.assert_array_equal(one.images(opd), two.images(opd))
+    one.close()
+    two.close()

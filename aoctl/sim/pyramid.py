@@ -54,6 +54,9 @@ from .grid import PupilGrid
 from .wfs import photons_per_frame
 
 
+SHARES = 2  # the modulation points are computed in two shares (two threads on two cores)
+
+
 def modulation_offsets(radius_lod: float, n_points: int, samples_per_lod: float) -> np.ndarray:
     """(n_points, 2) focal-plane offsets [focal samples] evenly on the modulation circle.
 
@@ -140,10 +143,13 @@ class DiffractivePyramid:
         self._span = slice(lo, lo + N // 2 + P)
         # each worker thread takes a share of the distinct d_y and the points that use them
         # (no stage-1 work is duplicated), with its own buffers
-        n_thr = max(1, min(threads or min(2, os.cpu_count() or 1), dy_values.size))
+        # always two shares (the sum's rounding, hence the numbers, do not depend on the
+        # machine); ``threads`` only says how many of them run at once
+        n_parts = min(SHARES, dy_values.size)
+        n_thr = max(1, min(threads or min(SHARES, os.cpu_count() or 1), n_parts))
         self._pool = ThreadPoolExecutor(n_thr - 1) if n_thr > 1 else None
         self._parts = []
-        for ys in np.array_split(np.arange(dy_values.size), n_thr):
+        for ys in np.array_split(np.arange(dy_values.size), n_parts):
             ks = np.nonzero(np.isin(self._jy, ys))[0]
             local = np.searchsorted(ys, self._jy[ks])  # stage-1 row of each point
             self._parts.append((ys, ks, local,
