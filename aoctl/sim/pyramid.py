@@ -53,7 +53,6 @@ from .config import WFSConfig
 from .grid import PupilGrid
 from .wfs import photons_per_frame
 
-
 SHARES = 2  # the modulation points are computed in two shares (two threads on two cores)
 
 
