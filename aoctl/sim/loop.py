@@ -213,14 +213,17 @@ class ClosedLoop:
             y = e if A_n is None else e[:n] + A_n @ e[n:]
             Y[j, :n] = y
             meas.push(Y[j])
-            c = ctrl.step(y)
-            if self._stroke is not None:
-                # the DM saturates: clip in actuator space, back to the KL modes (piston and
-                # unseen directions drop out); the controller keeps the clipped value
-                act = np.clip(self._to_act @ c, -self._stroke, self._stroke)
-                c[:] = self._to_modes @ act
+            c = self._saturate(ctrl.step(y))
             cmds.push(c)
             C[n0 + 1 + j] = c
+
+    def _saturate(self, c: np.ndarray) -> np.ndarray:
+        """The DM's stroke limit, if any: clip in actuator space and go back to the KL modes
+        (piston and unseen directions drop out); the controller keeps the clipped value."""
+        if self._stroke is not None:
+            act = np.clip(self._to_act @ c, -self._stroke, self._stroke)
+            c[:] = self._to_modes @ act
+        return c
 
     def _run_sensor(self, ctrl: Controller, phase: np.ndarray, frames: np.ndarray,
                     C, Y, lo: int, hi: int) -> None:
@@ -256,10 +259,7 @@ class ClosedLoop:
                 y = y * probe.compensation()
             Y[j, :n] = y
             meas.push(Y[j])
-            c = ctrl.step(np.asarray(y, dtype=float))
-            if self._stroke is not None:
-                act = np.clip(self._to_act @ c, -self._stroke, self._stroke)
-                c[:] = self._to_modes @ act
+            c = self._saturate(ctrl.step(np.asarray(y, dtype=float)))
             cmds.push(c)
             C[n0 + 1 + j] = c
 
