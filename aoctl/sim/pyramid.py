@@ -51,7 +51,7 @@ from scipy import sparse
 
 from .config import WFSConfig
 from .grid import PupilGrid
-from .wfs import photons_per_frame
+from .wfs import photons_per_frame, signal_variance
 
 SHARES = 2  # the modulation points are computed in two shares (two threads on two cores)
 
@@ -176,10 +176,7 @@ class DiffractivePyramid:
 
     def signal_variance(self, electrons_per_pixel: float) -> float:
         """Variance of a normalised slope of a pixel with N electrons in its four pupils."""
-        n = electrons_per_pixel
-        if n <= 0:
-            return math.inf
-        return (self.cfg.excess_noise_factor * n + 4.0 * self.cfg.read_noise_e**2) / n**2
+        return signal_variance(electrons_per_pixel, self.cfg)
 
     def slope_noise(self, h_mag: float, area_m2: float) -> float:
         """Budgeted noise of one slope [slope units] for uniform pupils (1 - s^2 ~ 1)."""

@@ -56,6 +56,16 @@ def photons_per_frame(
     return flux * cfg.throughput / frame_rate_hz
 
 
+def signal_variance(electrons_per_pixel: float, cfg: WFSConfig) -> float:
+    """Variance of a pixel's normalised pyramid signal with N electrons over its four pupil
+    images: (F N + 4 sigma_ron^2) / N^2 (photon noise with excess factor F, read noise on
+    the four images)."""
+    n = electrons_per_pixel
+    if n <= 0:
+        return math.inf
+    return (cfg.excess_noise_factor * n + 4.0 * cfg.read_noise_e**2) / n**2
+
+
 @dataclass
 class LinearPyramid:
     """Linear PyWFS: pixel-averaged gradient on ``valid`` pupil pixels (x slopes then y)."""
@@ -82,10 +92,7 @@ class LinearPyramid:
 
     def signal_variance(self, electrons_per_pixel: float) -> float:
         """Variance of the normalised pyramid signal of one pixel."""
-        n = electrons_per_pixel
-        if n <= 0:
-            return math.inf
-        return (self.cfg.excess_noise_factor * n + 4.0 * self.cfg.read_noise_e**2) / n**2
+        return signal_variance(electrons_per_pixel, self.cfg)
 
     def slope_noise_nm(self, h_mag: float, area_m2: float) -> float:
         """Noise of one slope [nm of OPD across a pixel] from the photon budget."""
