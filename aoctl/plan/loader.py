@@ -16,6 +16,7 @@ import re
 import shutil
 import tempfile
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -204,21 +205,29 @@ def _hydra_key_problems(raw: dict[str, Any]) -> list[str]:
     return out
 
 
-def _override_problems(overrides: tuple[str, ...]) -> list[str]:
+def parse_overrides(overrides: Sequence[str]) -> tuple[list[tuple[str, Any]], list[str]]:
+    """Each override parsed with Hydra's grammar: ([(text, Override)], [problem lines])."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
     from hydra.errors import OverrideParseException
 
     parser = OverridesParser.create()
-    out = []
+    parsed, problems = [], []
     for text in overrides:
         try:
             (override,) = parser.parse_overrides([text])
         except OverrideParseException as exc:
-            out.append(
+            problems.append(
                 f"override {text!r}: not key=value in Hydra's override grammar "
                 f"({str(exc).splitlines()[0]})"
             )
             continue
+        parsed.append((text, override))
+    return parsed, problems
+
+
+def _override_problems(overrides: tuple[str, ...]) -> list[str]:
+    parsed, out = parse_overrides(overrides)
+    for text, override in parsed:
         key = override.key_or_group
         if override.is_sweep_override():
             out.append(

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from aoctl.plan import PlanError
+from aoctl.plan.loader import parse_overrides
 
 #: A sweep this large is almost certainly a typo (``range(0, 1e6)``).
 MAX_POINTS = 100_000
@@ -58,21 +59,7 @@ def expand(overrides: Sequence[str], conf: Path | None = None) -> Expansion:
     ``conf`` is the config-group folder used for ``glob()`` (default: aoctl's ``conf/``).
     Raises ``PlanError`` naming the override for anything that cannot be expanded.
     """
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-    from hydra.errors import OverrideParseException
-
-    parser = OverridesParser.create()
-    parsed, problems = [], []
-    for text in overrides:
-        try:
-            (override,) = parser.parse_overrides([text])
-        except OverrideParseException as exc:
-            problems.append(
-                f"override {text!r}: not key=value in Hydra's override grammar "
-                f"({str(exc).splitlines()[0]})"
-            )
-            continue
-        parsed.append((text, override))
+    parsed, problems = parse_overrides(overrides)
     if problems:
         raise PlanError(problems)
 
