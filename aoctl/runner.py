@@ -159,10 +159,12 @@ def run_plan(
 
     from .record.hdf5 import HDF5Recorder
 
-    recorders: list[Any] = [HDF5Recorder(
-        run_dir / "telemetry.h5",
-        {"plan": plan.name, "seed": plan.seed, "aoctl_version": __version__, "config": resolved},
-    )]
+    meta: dict[str, Any] = {"plan": plan.name, "seed": plan.seed, "aoctl_version": __version__,
+                            "config": resolved}
+    engine = getattr(system.wfs, "engine", None)  # the diffractive pyramid's FFT engine
+    if engine:
+        meta["wfs_fft_engine"] = engine
+    recorders: list[Any] = [HDF5Recorder(run_dir / "telemetry.h5", meta)]
     if plan.record.rerun:
         from .record.rerun_rec import RerunRecorder, new_recording_id
 
@@ -190,7 +192,7 @@ def run_plan(
                 status = "incomplete"
             for r in recorders:
                 r.close(status)
-    summary = _summarise(run_dir, plan, status, message, science_results)
+    summary = _summarise(run_dir, plan, status, message, science_results, engine)
     return RunResult(run_dir, status, summary)
 
 
@@ -260,6 +262,7 @@ def _write_exposures(images: list, recorders: list[Any], rate: float) -> None:
 
 def _summarise(
     run_dir: Path, plan: Plan, status: str, message: str, science: dict[str, Any],
+    wfs_engine: str | None = None,
 ) -> dict[str, Any]:
     from .figures import plot_rms_pdfs, plot_rms_timeseries
     from .metrics.stats import ratio_rows
@@ -269,6 +272,8 @@ def _summarise(
     rows = ratio_rows(h5)
     _add_intervals(rows, h5, plan, science, run_dir)
     extra: dict[str, Any] = {"wfs_model": plan.system.wfs.model}
+    if wfs_engine:
+        extra["wfs_fft_engine"] = wfs_engine
     if message:
         extra["message"] = message
     if plan.system.wfs.optical_gains.every:

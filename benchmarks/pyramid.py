@@ -14,7 +14,9 @@ default number of points (96: spacing <= lambda/3D, what the physics tests need)
   textbook sensor (a loop over the modulation points, one complex128 FFT pair each);
 * ``pyramid_1thread``: the same on one thread (the peers' figures were one thread:
   HCIPy 51-60 frames/s with 12 points, OOPAO 57-60 with 32, per issue 7);
-* ``pyramid_sensor``: sensor images/s alone, fast (two threads) against textbook.
+* ``pyramid_sensor``: sensor images/s alone, fast (two threads) against textbook;
+* ``pyramid_engines``: sensor images/s alone, the FFTW engine (numba kernels) against the
+  scipy.fft engine, both on two threads.
 
 One BLAS thread, as the other benchmarks.
 """
@@ -92,7 +94,7 @@ def bench_pyramid(args) -> None:
         wfs = system.wfs
         scale = len(wfs.offsets) / 24  # frames in proportion to the cost
         info = {"modulation_points": len(wfs.offsets), "pupil_samples": wfs.P,
-                "fft_size": wfs.N, "modes": 300}
+                "fft_size": wfs.N, "modes": 300, "engine": wfs.engine}
         frames = max(200, int(n / scale))
         fast = _loop_fps(system, plan, frames, 100)
         system.wfs = Textbook(wfs)
@@ -116,6 +118,16 @@ def bench_pyramid(args) -> None:
         slow_img = max(3, int(10 / scale)) / (time.perf_counter() - t0)
         emit("pyramid_sensor", fast_img, "images/s", slow_img, fast_img / slow_img, threads=2,
              **{k: v for k, v in info.items() if k != "modes"})
+        scipy_wfs = DiffractivePyramid(system.grid, plan.system.wfs.model_copy(
+            update={"fft_engine": "scipy"}), plan.system.frame_rate_hz)
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            scipy_wfs.images(opd)
+        scipy_img = reps / (time.perf_counter() - t0)
+        emit("pyramid_engines", fast_img, "images/s", scipy_img, fast_img / scipy_img,
+             threads=2, baseline_engine="scipy",
+             **{k: v for k, v in info.items() if k != "modes"})
+        scipy_wfs.close()
         wfs.close()
 
 

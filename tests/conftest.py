@@ -9,11 +9,15 @@ reproduces exactly.
 from __future__ import annotations
 
 import os
+import tempfile
 
 # One BLAS thread unless the caller says otherwise: the physics tests multiply small
 # matrices, and on the shared 2-core machines a multi-threaded BLAS contending with
 # other jobs made the default set 2.4x slower (94 s vs 39 s). Must precede numpy.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# The pyramid's FFTW wisdom goes to a file of this test session, not the user's cache.
+os.environ.setdefault("AOCTL_FFTW_WISDOM", os.path.join(tempfile.mkdtemp(prefix="aoctl-"),
+                                                        "fftw-wisdom.txt"))
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

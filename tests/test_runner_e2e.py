@@ -15,6 +15,8 @@ import h5py
 import numpy as np
 import pytest
 
+from aoctl.sim import fftw
+
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = sorted((ROOT / "experiments" / "smoke").glob("*.yaml"))
 RUN_FILES = ("plan.yaml", "resolved.yaml", "telemetry.h5", "recording.rrd", "summary.json",
@@ -42,6 +44,8 @@ def test_smoke_plan_runs_to_a_complete_folder(plan: Path, tmp_path: Path):
     assert summary["status"] == "complete"
     assert summary["datasets"], "a smoke plan compares at least one pair of segments"
     imaging = "science" in plan.stem
+    if "pyramid" in plan.stem:  # the diffractive sensor says which FFT engine ran it
+        assert summary["wfs_fft_engine"] == ("fftw" if fftw.available() else "scipy")
     for entry in summary["datasets"]:
         assert np.isfinite(entry["median_ratio"]) and np.isfinite(entry["std_ratio"])
         lo, hi = entry["median_ratio_ci"]

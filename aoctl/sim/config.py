@@ -79,6 +79,9 @@ class WFSConfig(Strict):
     normalisation: Literal["local", "global"] = Field(
         "global", description="pyramid: slopes over the pupil pixels' mean flux (local: own)"
     )
+    fft_engine: Literal["auto", "fftw", "scipy"] = Field(
+        "auto", description="pyramid: FFT engine (auto: FFTW with numba kernels if they load)"
+    )
     optical_gains: OpticalGainsConfig = OpticalGainsConfig()
 
     def modulation_point_count(self) -> int:

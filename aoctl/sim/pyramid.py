@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -147,8 +148,18 @@ class DiffractivePyramid:
         n_parts = min(SHARES, dy_values.size)
         n_thr = max(1, min(threads or min(SHARES, os.cpu_count() or 1), n_parts))
         self._pool = ThreadPoolExecutor(n_thr - 1) if n_thr > 1 else None
+        self._splits = np.array_split(np.arange(dy_values.size), n_parts)
+        vx, vy = self.valid[:, 0], self.valid[:, 1]
+        self._sel = (vy, vx)
+        self.engine = _select_engine(cfg.fft_engine)
+        self._fast = None
         self._parts = []
-        for ys in np.array_split(np.arange(dy_values.size), n_parts):
+        if self.engine == "fftw":
+            from .pyramid_fftw import FFTWEngine
+
+            self._fast = FFTWEngine(self, self._splits, self._pool)
+            return
+        for ys in self._splits:
             ks = np.nonzero(np.isin(self._jy, ys))[0]
             local = np.searchsorted(ys, self._jy[ks])  # stage-1 row of each point
             self._parts.append((ys, ks, local,
@@ -156,8 +167,6 @@ class DiffractivePyramid:
                                 np.empty((ks.size, 2 * P, N), dtype=np.complex64)))
         self._field = np.zeros((N, N), dtype=np.complex64)
         self._focal = np.zeros((N, N), dtype=np.complex64)
-        vx, vy = self.valid[:, 0], self.valid[:, 1]
-        self._sel = (vy, vx)
 
     # -- sizes and the photon budget -----------------------------------------------------
     @property
@@ -194,6 +203,8 @@ class DiffractivePyramid:
         the illuminated samples (``pupil_opd``); columns give (4, n_valid, k)."""
         if opd_samples.ndim == 2:
             return np.stack([self.images(c) for c in opd_samples.T], axis=-1)
+        if self._fast is not None:
+            return self._fast.images(opd_samples)
         field = self._field
         field.ravel()[self.pupil_index] = np.exp(
             1j * (self.wavenumber * opd_samples)).astype(np.complex64)
@@ -289,14 +300,34 @@ class DiffractivePyramid:
         return self._bin(rows[:, span] / self.n_illuminated)
 
     def close(self) -> None:
-        """Stop the worker threads."""
+        """Stop the worker threads and free the FFTW plans."""
+        if getattr(self, "_fast", None) is not None:
+            self._fast.close()
+            self._fast = None
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
 
     def __del__(self) -> None:
-        if getattr(self, "_pool", None) is not None:
+        if getattr(self, "_pool", None) is not None or getattr(self, "_fast", None) is not None:
             self.close()
+
+
+def _select_engine(choice: str) -> str:
+    """``auto`` -> ``fftw`` when FFTW and numba load here, else ``scipy`` (with a warning);
+    ``fftw`` must load."""
+    if choice == "scipy":
+        return "scipy"
+    from . import fftw
+
+    if fftw.available():
+        return "fftw"
+    if choice == "fftw":
+        raise ValueError("wfs.fft_engine: fftw needs pyFFTW's libfftw3f and numba, which do not"
+                         " load here; use fft_engine: scipy (or auto)")
+    warnings.warn("the pyramid runs on scipy.fft (about 2x slower): pyFFTW's libfftw3f or "
+                  "numba does not load here", RuntimeWarning, stacklevel=3)
+    return "scipy"
 
 
 def _ifft_inplace(a: np.ndarray, axis: int) -> np.ndarray:

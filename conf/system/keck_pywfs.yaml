@@ -27,6 +27,7 @@ wfs:
   modulation_points: null   # points on the modulation circle; null: spacing <= lambda/3D (96 at 5 lambda/D)
   pupil_sampling: 2         # pupil samples per WFS pixel across, binned to 40 px on the detector
   normalisation: global     # slopes: differences of the four pupils over their mean flux (local: per pixel)
+  fft_engine: auto          # auto: FFTW plans + numba kernels if they load, else scipy.fft (same images)
   optical_gains:
     every: 0                # frames between optical-gain probes (0: none)
     modes: 16               # probe modes, log-spaced over the controlled ones
