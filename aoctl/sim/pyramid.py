@@ -29,8 +29,11 @@ interaction matrix agrees with the textbook form's within 5 % (1-2 % at 96 point
 The mask is separable, exp(i a |u_x + d_x|) exp(i a |u_y + d_y|), so the inverse transform
 runs along y once per distinct d_y (points mirrored about the y axis share it) and along x
 once per point, only over the rows of the pupil images; the points are split between two
-threads. The textbook form (tilt the pupil field per point, one 2-D FFT pair each) is
-``intensity_textbook`` and is the benchmark's baseline.
+threads. Two engines run these stages (``WFSConfig.fft_engine``): FFTW plans executed by
+numba kernels, one GIL-free call per share (``pyramid_fftw``, the default when they load),
+and scipy.fft, here (the fallback; the same images to float32 rounding). The textbook
+form (tilt the pupil field per point, one 2-D FFT pair each) is ``intensity_textbook``
+and is the benchmark's baseline.
 
 The number of points defaults to a spacing of at most lambda/(3D) along the circle (96 at
 5 lambda/D, ``WFSConfig.modulation_point_count``): the small-signal response comes from the

@@ -17,7 +17,6 @@ The inverse transforms are unnormalised, so 1/N^2 is folded into the x factors.
 
 from __future__ import annotations
 
-import math
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -30,12 +29,11 @@ EXECUTE = types.ExternalFunction("fftwf_execute", types.void(types.voidptr))
 
 
 @njit(nogil=True, cache=True)
-def _focal(field, index, opd, wavenumber, plan_x, plan_y):  # pragma: no cover - compiled
-    """Pupil field exp(i k OPD) on the illuminated samples of the flat padded field, then the
-    forward FFT along x (pupil rows only) and along y into the focal buffer."""
+def _focal(field, index, cos_phase, sin_phase, plan_x, plan_y):  # pragma: no cover - compiled
+    """Pupil field exp(i phase) on the illuminated samples of the flat padded field, then
+    the forward FFT along x (pupil rows only) and along y into the focal buffer."""
     for i in range(index.size):
-        ph = wavenumber * opd[i]
-        field[index[i]] = np.complex64(complex(math.cos(ph), math.sin(ph)))
+        field[index[i]] = np.complex64(complex(cos_phase[i], sin_phase[i]))
     EXECUTE(plan_x)
     EXECUTE(plan_y)
 
@@ -141,8 +139,11 @@ class FFTWEngine:
         """Binned pupil images (4, n_valid) as fractions of the pupil flux, for OPD [nm] on
         the illuminated samples (one vector)."""
         pyr = self._pyr
-        opd = np.ascontiguousarray(opd_samples, dtype=np.float64)
-        _focal(self._flat, pyr.pupil_index, opd, pyr.wavenumber, self._plan_x, self._plan_y)
+        # float32 phase: numpy's SIMD cos/sin (6 us for 6400 samples against 40 us in the
+        # kernel's float64 scalar loop), exact to ~1e-7 rad, below the complex64 field's eps
+        phase = (pyr.wavenumber * np.asarray(opd_samples, dtype=np.float64)).astype(np.float32)
+        _focal(self._flat, pyr.pupil_index, np.cos(phase), np.sin(phase), self._plan_x,
+               self._plan_y)
         shares = self._shares
         other = None
         if len(shares) > 1 and self._pool is not None:
