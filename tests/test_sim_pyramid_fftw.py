@@ -99,10 +99,14 @@ def test_fftw_images_do_not_depend_on_the_thread_count(grid):
 @needs_fftw
 def test_auto_picks_fftw_and_falls_back_to_scipy_with_a_warning(grid, monkeypatch):
     cfg = WFSConfig(model="pyramid", modulation_points=8)
-    assert DiffractivePyramid(grid, cfg, 1000.0).engine == "fftw"
+    p = DiffractivePyramid(grid, cfg, 1000.0)
+    assert p.engine == "fftw"
+    p.close()
     monkeypatch.setattr(fftw, "available", lambda: False)
     with pytest.warns(RuntimeWarning, match="scipy.fft"):
-        assert DiffractivePyramid(grid, cfg, 1000.0).engine == "scipy"
+        p = DiffractivePyramid(grid, cfg, 1000.0)
+    assert p.engine == "scipy"
+    p.close()
     with pytest.raises(ValueError, match="fft_engine: fftw"):
         DiffractivePyramid(grid, cfg.model_copy(update={"fft_engine": "fftw"}), 1000.0)
 
@@ -147,14 +151,31 @@ print(hashlib.sha256(p.images(opd).tobytes()).hexdigest())
 
 @needs_fftw
 def test_the_wisdom_file_gives_the_same_numbers_in_every_process(tmp_path):
-    wisdom = tmp_path / "wisdom.txt"
-    env = dict(os.environ, AOCTL_FFTW_WISDOM=str(wisdom), PYTHONPATH=str(ROOT))
+    # the default place (no AOCTL_FFTW_WISDOM): $XDG_CACHE_HOME/aoctl/; the timeout also
+    # catches a planner that deadlocks on its own lock
+    env = {k: v for k, v in os.environ.items() if k != "AOCTL_FFTW_WISDOM"}
+    env.update(XDG_CACHE_HOME=str(tmp_path), PYTHONPATH=str(ROOT))
     digests = []
     for _ in range(2):
         res = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
                              env=env, cwd=ROOT, timeout=300)
         assert res.returncode == 0, res.stderr
         digests.append(res.stdout.strip())
-        assert wisdom.is_file() and wisdom.read_text().startswith("(fftw-")
+        (wisdom,) = (tmp_path / "aoctl").glob("fftw-wisdom-*.txt")
+        assert wisdom.read_text().startswith("(fftw-")
     assert digests[0] == digests[1] and len(digests[0]) == 64
     assert hashlib.sha256(b"").hexdigest() not in digests
+    assert not list((tmp_path / "aoctl").glob(".wisdom-*"))  # no temporary file left
+
+
+@needs_fftw
+def test_fftw_engine_refuses_wrong_sizes_and_use_after_close(grid):
+    p = DiffractivePyramid(grid, WFSConfig(model="pyramid", modulation_points=8), 1000.0)
+    for n in (p.n_illuminated - 1, p.n_illuminated + 1):
+        with pytest.raises(ValueError, match="shape"):
+            p.images(np.zeros(n))
+    assert p.images(np.zeros(p.n_illuminated)).shape == (4, grid.valid_pixels.shape[0])
+    p.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        p.images(np.zeros(p.n_illuminated))
+    p.close()  # closing twice is harmless

@@ -16,29 +16,40 @@ second core gave (1.2x for two threads against 1.8x for two processes).
 Measured plans (FFTW_MEASURE) pick the fastest algorithm by timing it, so two processes
 may pick differently and round differently. The planner's choices (its wisdom) are kept in
 a file, imported before planning and written after: every process that shares the file
-plans alike and gives the same numbers to the last bit. The file is
+plans alike and gives the same numbers to the last bit; a planning session holds a lock on
+the file, so processes that start together wait for each other's plans. The file is
 ``$AOCTL_FFTW_WISDOM`` if set (empty: no file), else ``$XDG_CACHE_HOME/aoctl/`` (default
 ``~/.cache/aoctl/``) ``fftw-wisdom-<FFTW version>.txt``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import ctypes.util
 import importlib.metadata
 import os
 import re
 import tempfile
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+
+try:
+    import fcntl
+except ImportError:  # Windows: no cross-process lock on the wisdom file
+    fcntl = None
 
 FFTW_MEASURE = 0
 FFTW_DESTROY_INPUT = 1
 FORWARD, BACKWARD = -1, 1
 ALIGNMENT = 64  # bytes: AVX-512 loads; FFTW plans assume the planning arrays' alignment
 
-_lock = threading.Lock()  # FFTW's planner is not thread-safe
+# FFTW's planner is not thread-safe. Re-entrant: version() and a finaliser's destroy() can
+# run while the same thread holds it (a garbage collection inside a planning section).
+_lock = threading.RLock()
 _state: dict = {}
 
 
@@ -53,9 +64,12 @@ def library_path() -> str:
     except importlib.metadata.PackageNotFoundError as exc:
         raise FFTWUnavailableError("pyFFTW is not installed") from exc
     found = [f for f in files if re.match(r"(lib)?fftw3f[-.]", Path(str(f)).name)]
-    if not found:
-        raise FFTWUnavailableError("the pyFFTW installation carries no libfftw3f")
-    return str(found[0].locate())
+    if found:
+        return str(found[0].locate())
+    system = ctypes.util.find_library("fftw3f")  # a pyFFTW built against the system's FFTW
+    if system:
+        return system
+    raise FFTWUnavailableError("neither the pyFFTW installation nor the system has libfftw3f")
 
 
 def library() -> ctypes.CDLL:
@@ -70,9 +84,11 @@ def library() -> ctypes.CDLL:
 
         try:
             lib = ctypes.CDLL(path)
-            llvm.load_library_permanently(path)
-        except (OSError, RuntimeError) as exc:
+        except OSError as exc:
             raise FFTWUnavailableError(f"cannot load {path}: {exc}") from exc
+        # numba's kernels call fftwf_execute by name: bind the name to this library's
+        # function (an explicit symbol wins over any other loaded library that exports it)
+        llvm.add_symbol("fftwf_execute", ctypes.cast(lib.fftwf_execute, ctypes.c_void_p).value)
         vp, ci = ctypes.c_void_p, ctypes.c_int
         lib.fftwf_plan_many_dft.restype = vp
         lib.fftwf_plan_many_dft.argtypes = [ci, ctypes.POINTER(ci), ci, vp, vp, ci, ci,
@@ -116,29 +132,61 @@ def wisdom_path() -> Path | None:
     return base / f"fftw-wisdom-{tag}.txt"
 
 
-def _import_wisdom(lib: ctypes.CDLL) -> None:
+def _import_wisdom(lib: ctypes.CDLL, again: bool = False) -> None:
     path = wisdom_path()
-    if path is not None and path.is_file() and _state.get("imported") != path:
+    if path is not None and path.is_file() and (again or _state.get("imported") != path):
         lib.fftwf_import_wisdom_from_filename(str(path).encode())
         _state["imported"] = path
 
 
 def _export_wisdom(lib: ctypes.CDLL) -> None:
-    """Write the wisdom atomically (a temporary file renamed over the old one); a cache that
-    cannot be written only costs reproducibility across processes, so errors are ignored."""
+    """Write the wisdom atomically (a temporary file renamed over the old one, readable by
+    all); a cache that cannot be written only costs reproducibility across processes, so
+    errors are ignored."""
     path = wisdom_path()
     if path is None:
         return
+    tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".wisdom-")
         os.close(fd)
         if lib.fftwf_export_wisdom_to_filename(tmp.encode()):
+            os.chmod(tmp, 0o644)
             os.replace(tmp, path)
-        else:
-            os.unlink(tmp)
+            tmp = None
     except OSError:
         pass
+    finally:
+        if tmp is not None and os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+@contextlib.contextmanager
+def planning() -> Iterator[None]:
+    """A planning session: the wisdom file is locked against other processes (``flock`` on
+    ``<file>.lock``, where the platform has it), re-read, and written back at the end, so
+    processes that start together on a fresh file plan alike (the second waits for the
+    first's plans instead of measuring its own)."""
+    lib = library()
+    with _lock:
+        path = wisdom_path()
+        handle = None
+        if path is not None and fcntl is not None:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                handle = open(path.with_name(path.name + ".lock"), "a")  # noqa: SIM115
+                fcntl.flock(handle, fcntl.LOCK_EX)
+            except OSError:
+                handle = None
+        try:
+            _import_wisdom(lib, again=True)
+            yield
+            _export_wisdom(lib)
+        finally:
+            if handle is not None:
+                fcntl.flock(handle, fcntl.LOCK_UN)
+                handle.close()
 
 
 def aligned(shape: tuple[int, ...], dtype=np.complex64) -> np.ndarray:
@@ -155,14 +203,13 @@ class Plans:
 
     ``add`` plans and returns the plan's address (an int, for ``EXECUTE`` in numba code or
     ``execute`` here). Planning overwrites the arrays. The arrays must outlive the plans;
-    ``destroy`` frees them.
+    ``destroy`` frees them. Plan inside ``planning()`` to share the wisdom file.
     """
 
     def __init__(self) -> None:
         self._lib = library()
         self._plans: list[int] = []
         self._keep: list[np.ndarray] = []
-        self._new = False
 
     def add(self, a: np.ndarray, out: np.ndarray, axis: int, sign: int,
             destroy_input: bool = True) -> int:
@@ -187,15 +234,7 @@ class Plans:
             raise FFTWUnavailableError(f"FFTW could not plan {howmany} transforms of length {n}")
         self._plans.append(plan)
         self._keep += [a, out]
-        self._new = True
         return plan
-
-    def save_wisdom(self) -> None:
-        """Write the planner's wisdom to the cache file (after planning)."""
-        if self._new:
-            with _lock:
-                _export_wisdom(self._lib)
-            self._new = False
 
     def execute(self, plan: int) -> None:
         """Run a plan on its arrays."""

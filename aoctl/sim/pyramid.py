@@ -206,7 +206,9 @@ class DiffractivePyramid:
         the illuminated samples (``pupil_opd``); columns give (4, n_valid, k)."""
         if opd_samples.ndim == 2:
             return np.stack([self.images(c) for c in opd_samples.T], axis=-1)
-        if self._fast is not None:
+        if self.engine == "fftw":
+            if self._fast is None:
+                raise RuntimeError("this pyramid is closed (its FFTW plans are freed)")
             return self._fast.images(opd_samples)
         field = self._field
         field.ravel()[self.pupil_index] = np.exp(

@@ -101,36 +101,43 @@ class FFTWEngine:
     """
 
     def __init__(self, pyr, parts: list[np.ndarray], pool: ThreadPoolExecutor | None) -> None:
+        # copies of the pyramid's geometry, not the pyramid itself (no reference cycle: an
+        # unclosed pyramid is freed, and its plans destroyed, as soon as it is dropped)
         N, P = pyr.N, pyr.P
-        self._pyr, self._pool = pyr, pool
+        self._N, self._P, self._bin_size = N, P, pyr.bin
+        self._index, self._wavenumber = pyr.pupil_index, pyr.wavenumber
+        self._pool = pool
         self._plans = plans = fftw.Plans()
         self._field = fftw.aligned((N, N))
         self._half = fftw.aligned((N, N))
         self._focal = fftw.aligned((N, N))
-        rows = slice(pyr.origin, pyr.origin + P)
-        self._plan_x = plans.add(self._field[rows], self._half[rows], 1, fftw.FORWARD)
-        self._plan_y = plans.add(self._half, self._focal, 0, fftw.FORWARD, destroy_input=False)
-        self._field[:] = 0.0  # planning wrote into them; the zeros outside the pupil matter
-        self._half[:] = 0.0
         self._my = np.ascontiguousarray(pyr._my)
         self._mx = np.ascontiguousarray(pyr._mx / np.float32(N * N))  # the inverse's 1/N^2
         span = pyr._span
         self._lo, self._hi = span.start, span.start + N // 2
         self._s0, self._s1 = span.start, span.stop
         L = span.stop - span.start
+        rows = slice(pyr.origin, pyr.origin + P)
         self._shares = []
-        for ys in parts:
-            ks = [np.nonzero(pyr._jy == j)[0] for j in ys]
-            t1, t2 = fftw.aligned((N, N)), fftw.aligned((2 * P, N))
-            p1 = plans.add(t1, t1, 0, fftw.BACKWARD)
-            p2 = plans.add(t2, t2, 1, fftw.BACKWARD)
-            kstart = np.cumsum([0] + [k.size for k in ks]).astype(np.int64)
-            self._shares.append((np.asarray(ys, dtype=np.int64), kstart,
-                                 np.concatenate(ks).astype(np.int64), t1, t2,
-                                 np.zeros((2 * P, L), dtype=np.float32), p1, p2))
+        with fftw.planning():
+            # out of place, inputs preserved: the zeros outside the pupil must survive
+            self._plan_x = plans.add(self._field[rows], self._half[rows], 1, fftw.FORWARD,
+                                     destroy_input=False)
+            self._plan_y = plans.add(self._half, self._focal, 0, fftw.FORWARD,
+                                     destroy_input=False)
+            for ys in parts:
+                ks = [np.nonzero(pyr._jy == j)[0] for j in ys]
+                t1, t2 = fftw.aligned((N, N)), fftw.aligned((2 * P, N))
+                p1 = plans.add(t1, t1, 0, fftw.BACKWARD)
+                p2 = plans.add(t2, t2, 1, fftw.BACKWARD)
+                kstart = np.cumsum([0] + [k.size for k in ks]).astype(np.int64)
+                self._shares.append((np.asarray(ys, dtype=np.int64), kstart,
+                                     np.concatenate(ks).astype(np.int64), t1, t2,
+                                     np.zeros((2 * P, L), dtype=np.float32), p1, p2))
+        self._field[:] = 0.0  # planning wrote into them
+        self._half[:] = 0.0
         if len(self._shares) == 1:  # a single distinct d_y: nothing for a second thread
             self._none = np.zeros((2 * P, L), dtype=np.float32)
-        plans.save_wisdom()
         self._flat = self._field.reshape(-1)
         self._vy = np.ascontiguousarray(pyr._sel[0], dtype=np.int64)
         self._vx = np.ascontiguousarray(pyr._sel[1], dtype=np.int64)
@@ -138,11 +145,16 @@ class FFTWEngine:
     def images(self, opd_samples: np.ndarray) -> np.ndarray:
         """Binned pupil images (4, n_valid) as fractions of the pupil flux, for OPD [nm] on
         the illuminated samples (one vector)."""
-        pyr = self._pyr
+        if self._plans is None:
+            raise RuntimeError("this pyramid is closed (its FFTW plans are freed)")
+        opd = np.asarray(opd_samples, dtype=np.float64)
+        if opd.shape != self._index.shape:  # the kernel does not check bounds
+            raise ValueError(f"OPD on the pupil samples must have shape {self._index.shape}, "
+                             f"got {opd.shape}")
         # float32 phase: numpy's SIMD cos/sin (6 us for 6400 samples against 40 us in the
         # kernel's float64 scalar loop), exact to ~1e-7 rad, below the complex64 field's eps
-        phase = (pyr.wavenumber * np.asarray(opd_samples, dtype=np.float64)).astype(np.float32)
-        _focal(self._flat, pyr.pupil_index, np.cos(phase), np.sin(phase), self._plan_x,
+        phase = (self._wavenumber * opd).astype(np.float32)
+        _focal(self._flat, self._index, np.cos(phase), np.sin(phase), self._plan_x,
                self._plan_y)
         shares = self._shares
         other = None
@@ -155,16 +167,21 @@ class FFTWEngine:
             self._run(shares[1])
         second = shares[1][5] if len(shares) > 1 else self._none
         out = np.empty((4, self._vy.size), dtype=np.float32)
-        _bin(shares[0][5], second, pyr.P, pyr.N // 2, pyr.bin, self._vy, self._vx, out)
+        _bin(shares[0][5], second, self._P, self._N // 2, self._bin_size, self._vy, self._vx,
+             out)
         return out
 
     def _run(self, share: tuple) -> None:
         ys, kstart, kidx, t1, t2, acc, p1, p2 = share
         _share(self._focal, self._my, self._mx, ys, kstart, kidx, self._lo, self._hi,
-               self._pyr.P, self._s0, self._s1, t1, t2, acc, p1, p2)
+               self._P, self._s0, self._s1, t1, t2, acc, p1, p2)
 
     def close(self) -> None:
-        """Free the FFTW plans."""
-        if self._plans is not None:
-            self._plans.destroy()
-            self._plans = None
+        """Free the FFTW plans (``images`` refuses to run afterwards)."""
+        plans, self._plans = self._plans, None
+        if plans is not None:
+            plans.destroy()
+
+    def __del__(self) -> None:
+        if getattr(self, "_plans", None) is not None:
+            self.close()
