@@ -151,7 +151,7 @@ class DiffractivePyramid:
         n_parts = min(SHARES, dy_values.size)
         n_thr = max(1, min(threads or min(SHARES, os.cpu_count() or 1), n_parts))
         self._pool = ThreadPoolExecutor(n_thr - 1) if n_thr > 1 else None
-        self._splits = np.array_split(np.arange(dy_values.size), n_parts)
+        splits = np.array_split(np.arange(dy_values.size), n_parts)
         vx, vy = self.valid[:, 0], self.valid[:, 1]
         self._sel = (vy, vx)
         self.engine = _select_engine(cfg.fft_engine)
@@ -160,9 +160,9 @@ class DiffractivePyramid:
         if self.engine == "fftw":
             from .pyramid_fftw import FFTWEngine
 
-            self._fast = FFTWEngine(self, self._splits, self._pool)
+            self._fast = FFTWEngine(self, splits, self._pool)
             return
-        for ys in self._splits:
+        for ys in splits:
             ks = np.nonzero(np.isin(self._jy, ys))[0]
             local = np.searchsorted(ys, self._jy[ks])  # stage-1 row of each point
             self._parts.append((ys, ks, local,
