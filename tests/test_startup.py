@@ -45,6 +45,15 @@ def test_importing_the_cli_loads_no_scipy_statistics():
     assert "scipy.stats" not in mods and "scipy.signal" not in mods
 
 
+def test_the_runner_and_the_loop_load_no_scipy_signal_or_statistics():
+    """The loop's lfilter is loaded without scipy.signal (``aoctl.sim.lfilter``), the
+    science package without ``ratios`` (scipy.stats, the intervals after the run)."""
+    mods = _modules_after("import aoctl.runner, aoctl.sim.loop, aoctl.sim.vibration, "
+                          "aoctl.telemetry.replay\nfrom aoctl.science import ScienceSession")
+    assert not mods & {"scipy.signal", "scipy.stats"}, sorted(mods & {"scipy.signal",
+                                                                     "scipy.stats"})
+
+
 def test_a_warm_plan_cache_loads_the_plan_without_hydra(tmp_path: Path):
     env = {cache.ENV_DIR: str(tmp_path / "cache"), cache.ENV_OFF: ""}
     load = f"from aoctl.plan import load_plan\nload_plan({str(PLAN)!r})"

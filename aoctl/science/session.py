@@ -24,18 +24,18 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .aberrations import QuasiStatic, ncpa_maps
-from .adi import ADIResult, adi_contrast, reducer
 from .bands import NIRC2_PIXEL_ARCSEC, band
-from .camera import Detector, VortexImager
 from .contrast import ApertureRings
-from .optics import keck_inscribed_diameter
 from .parallactic import target_parallactic_angles
-from .pupil import SciencePupil, science_pupil
+
+if TYPE_CHECKING:  # the optics (scipy.fft, scipy.spatial) are imported where they are
+    from .adi import ADIResult  # built, so a run without a science camera loads none
+    from .camera import VortexImager
+    from .pupil import SciencePupil
 
 ARCSEC = math.pi / 180.0 / 3600.0
 BATCH = 32  # instantaneous images propagated together
@@ -212,6 +212,8 @@ class ScienceResults:
     def _reduce(self, exps: list[Exposure]) -> ADIResult | None:
         if len(exps) < 2 or self.rings is None:
             return None
+        from .adi import adi_contrast, reducer
+
         cfg = self.adi_cfg
         cube = np.stack([e.image for e in exps]).astype(float)
         angles = np.array([e.parallactic_deg for e in exps])
@@ -312,6 +314,9 @@ def build_science_optics(cfg: Any, system: Any, wavelength_nm: float
                          ) -> tuple[SciencePupil, VortexImager]:
     """The science path's operators: its pupil sampling (with the OPD interpolation) and the
     vortex imager built on it. The one place they are constructed (cacheable per config)."""
+    from .camera import VortexImager
+    from .pupil import science_pupil
+
     outer, inner = lyot_sizes(cfg, system)
     pupil = science_pupil(system, cfg.pupil_samples, outer, inner)
     imager = VortexImager(pupil.amplitude, pupil.lyot, pupil.pitch_D, wavelength_nm,
@@ -336,6 +341,8 @@ class ScienceSession:
         if not self.enabled:
             self.every_frames = 0
             return
+        from .aberrations import QuasiStatic, ncpa_maps
+
         b = band(cfg.band)
         self.band = b
         self.wavelength_nm = cfg.wavelength_nm or b.wavelength_nm
@@ -404,6 +411,8 @@ class ScienceSession:
                    night_time_s=plan.night_times()[index], target=plan.target)
 
     def _setup_detector(self, cfg: Any, system: Any, b: Any, h_mag: float | None) -> None:
+        from .camera import Detector
+
         noisy = cfg.photon_noise or cfg.sky_background or cfg.read_noise
         mag = cfg.star_mag if cfg.star_mag is not None else h_mag
         if noisy and mag is None:
@@ -438,6 +447,8 @@ class ScienceSession:
         """Forget every image taken so far (call after the loop's settling phase)."""
         if not self.enabled:
             return
+        from .camera import Detector
+
         for e in self.exposures:
             e.n_images, e.strehl, e.image, e.noise, e.contrast = 0, math.nan, None, None, None
         self._buffer: list[tuple[int, int, int, np.ndarray]] = []
@@ -609,6 +620,8 @@ def lyot_sizes(cfg: Any, system: Any) -> tuple[float, float]:
     if cfg.lyot_outer is not None:
         outer = cfg.lyot_outer
     elif system.cfg.pupil == "keck_segmented":
+        from .optics import keck_inscribed_diameter
+
         outer = LYOT_OUTER_SEGMENTED * keck_inscribed_diameter(D / 10.95) / D
     else:
         outer = LYOT_OUTER_CIRCULAR

@@ -43,12 +43,12 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 from threadpoolctl import threadpool_limits
 
 from ..control.base import BlockFilter, Controller, LoopHistory
 from .atmosphere import Atmosphere
 from .coupled import ModalCoupling, run_coupled_integrator
+from .lfilter import lfilter
 from .og_curve import OpticalGainTracker
 from .optical_gains import OpticalGainProbe
 from .system import AOSystem

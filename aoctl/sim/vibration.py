@@ -24,9 +24,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import lfilter, lfiltic
 
 from .config import VibrationLine
+from .lfilter import lfilter, lfiltic
 
 MAS = math.pi / 180.0 / 3600.0 / 1000.0  # one milliarcsecond [rad]
 

@@ -31,12 +31,12 @@ from typing import Any
 
 import numpy as np
 from pydantic import ValidationError
-from scipy.signal import lfilter
 from threadpoolctl import threadpool_limits
 
 from aoctl.control.base import LoopHistory
 from aoctl.control.config import IntegratorConfig
 from aoctl.control.eof import predict_series
+from aoctl.sim.lfilter import lfilter
 from aoctl.sim.system import delay_weights
 
 from .format import Telemetry, TelemetryError
