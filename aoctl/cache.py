@@ -39,6 +39,7 @@ import tempfile
 import threading
 import time
 import warnings
+import zipfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -198,8 +199,7 @@ def _digest(arrays: Mapping[str, np.ndarray]) -> str:
 def _read(path: Path, doc: str) -> tuple[Arrays | None, str | None]:
     """(arrays, None) if the entry is good; (None, None) if missing; (None, reason) if bad."""
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            data = {name: npz[name] for name in npz.files}
+        data = _load_npz(path)
     except (FileNotFoundError, NotADirectoryError):
         return None, None
     except Exception as exc:  # noqa: BLE001 - any failure to read means "do not use"
@@ -213,6 +213,52 @@ def _read(path: Path, doc: str) -> tuple[Arrays | None, str | None]:
     if digest.tobytes().decode("ascii", "replace") != _digest(data):
         return None, "checksum mismatch"
     return data, None
+
+
+def _load_npz(path: Path) -> Arrays:
+    """The arrays of an entry (``np.savez``: a zip of uncompressed ``.npy`` members).
+
+    Each array is read straight into its own buffer at the member's offset. ``np.load``
+    gives the same arrays but reads a member through ``zipfile`` in 256 KiB chunks, copies
+    them twice and computes the zip's CRC-32 (zlib's, ~0.3 GB/s here): ~0.2 s of a warm
+    start for the ~40 MB read before the first frame, for a check the entry's SHA-256
+    (``_read``) makes anyway. A member that is not a plain stored ``.npy`` (another
+    writer) goes through ``np.load``; a member that ends early raises (the entry is
+    rebuilt).
+    """
+    fmt = np.lib.format
+    out: Arrays = {}
+    with open(path, "rb") as fh, zipfile.ZipFile(fh) as zf:
+        infos = zf.infolist()
+        for info in infos:
+            if info.compress_type != zipfile.ZIP_STORED or not info.filename.endswith(".npy"):
+                with np.load(path, allow_pickle=False) as npz:
+                    return {name: npz[name] for name in npz.files}
+            fh.seek(info.header_offset)
+            local = fh.read(30)
+            if len(local) != 30 or local[:4] != b"PK\x03\x04":
+                raise ValueError(f"{info.filename}: no local zip header")
+            start = info.header_offset + 30 + int.from_bytes(local[26:28], "little") + \
+                int.from_bytes(local[28:30], "little")
+            fh.seek(start)
+            version = fmt.read_magic(fh)
+            if version not in ((1, 0), (2, 0)):
+                with np.load(path, allow_pickle=False) as npz:
+                    return {name: npz[name] for name in npz.files}
+            read_header = fmt.read_array_header_1_0 if version == (1, 0) else \
+                fmt.read_array_header_2_0
+            shape, fortran, dtype = read_header(fh)
+            if dtype.hasobject:
+                raise ValueError(f"{info.filename}: object array")
+            a = np.empty(shape, dtype, order="F" if fortran else "C")
+            if fh.tell() - start + a.nbytes != info.file_size:
+                raise ValueError(f"{info.filename}: {a.nbytes} bytes of data do not fill the "
+                                 f"member's {info.file_size}")
+            if a.nbytes and fh.readinto(memoryview(a.reshape(-1, order="A")).cast("B")) \
+                    != a.nbytes:
+                raise ValueError(f"{info.filename}: ends early")
+            out[info.filename[:-4]] = a
+    return out
 
 
 def _write(path: Path, doc: str, arrays: Arrays) -> None:

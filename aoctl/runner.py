@@ -237,12 +237,14 @@ def _open_records(run_dir: Path, plan: Plan, resolved: dict[str, Any], engine: s
     if engine:
         meta["wfs_fft_engine"] = engine
     recorders: list[Any] = [HDF5Recorder(run_dir / "telemetry.h5", meta)]
-    if plan.record.rerun:
-        from .record.rerun_rec import RerunRecorder, new_recording_id
+    if plan.record.rerun:  # written by a child process, fed from a thread: the loop goes on
+        from .record.background import BackgroundRecorder
+        from .record.rerun_space import rrd_space_needed
+        from .record.rrd_process import ProcessRecorder
 
-        recorders.append(RerunRecorder(
-            run_dir / "recording.rrd", new_recording_id(run_dir.name), run_dir.name
-        ))
+        rrd = run_dir / "recording.rrd"
+        recorders.append(BackgroundRecorder(lambda: ProcessRecorder(rrd, run_dir.name), rrd,
+                                            rrd_space_needed))
     if live is not None:
         recorders.append(live)
     return Records(recorders, guard)

@@ -54,6 +54,38 @@ def test_the_runner_and_the_loop_load_no_scipy_signal_or_statistics():
                                                                      "scipy.stats"})
 
 
+#: Run the main plan and print the packages loaded when the first frame starts, then stop.
+FIRST_FRAME_PROBE = """
+import json, os, sys
+import aoctl.timings as timings
+mark = timings.SetupClock.first_frame
+def probe(self):
+    mark(self)
+    print(json.dumps(sorted({m if m.startswith("scipy.") else m.split(".")[0]
+                             for m in sys.modules if m.count(".") <= 1})), flush=True)
+    os._exit(0)
+timings.SetupClock.first_frame = probe
+from aoctl.cli import main
+sys.argv = ["aoctl", "run", PLAN, "--length-scale", "0.05", "--no-progress", "--out", OUT]
+main()
+"""
+#: What the first frame does not need: the recording's SDK (its own process writes the
+#: .rrd), the figures and statistics of the summary, scipy.signal (aoctl.sim.lfilter),
+#: Hydra on a warm plan cache.
+NOT_BEFORE_THE_FIRST_FRAME = {*HEAVY, "pyarrow", "scipy.signal", "scipy.stats"}
+
+
+def test_nothing_the_first_frame_does_not_need_is_imported_before_it(tmp_path: Path):
+    code = f"PLAN, OUT = {str(PLAN)!r}, {str(tmp_path / 'runs')!r}\n{FIRST_FRAME_PROBE}"
+    for _ in range(2):  # the first fills the session's cache if it is cold; then warm
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             cwd=ROOT, timeout=600)
+        assert res.returncode == 0, res.stderr[-3000:]
+    mods = set(json.loads(res.stdout.splitlines()[-1]))
+    assert "aoctl" in mods and "h5py" in mods  # it did get to the first frame
+    assert not mods & NOT_BEFORE_THE_FIRST_FRAME, sorted(mods & NOT_BEFORE_THE_FIRST_FRAME)
+
+
 def test_a_warm_plan_cache_loads_the_plan_without_hydra(tmp_path: Path):
     env = {cache.ENV_DIR: str(tmp_path / "cache"), cache.ENV_OFF: ""}
     load = f"from aoctl.plan import load_plan\nload_plan({str(PLAN)!r})"

@@ -30,6 +30,7 @@ from aoctl.record.rerun_layout import (
     DatasetLayout,
     make_blueprint,
 )
+from aoctl.record.rerun_space import rrd_space_needed
 from aoctl.record.segments import normalise_segments
 from aoctl.record.status import RUNNING, ClosesOnExit, check_status
 from aoctl.sim.telemetry import TelemetryBlock
@@ -321,23 +322,20 @@ class RerunRecorder(ClosesOnExit):
         self._rec.disconnect()
         self._rec = None
 
+    def leave(self) -> None:
+        """Flush and finish the file without an end status (the run went away without
+        closing it: readers see ``running``, as for a killed writer)."""
+        if self._rec is not None:
+            self._rec.flush()
+            self._rec.disconnect()
+            self._rec = None
+
     def space_needed(self, block: TelemetryBlock | None = None,
                      exposures: np.ndarray | None = None) -> int:
-        """Bytes the next write may add to the file: its arrays uncompressed, twice, + 64 KiB.
-
-        Each scalar is sent with two time indexes (24 bytes a sample); rerun's encoding
-        is smaller, so this bounds it from above.
-        """
+        """Bytes the next write may add to the file (``rerun_space.rrd_space_needed``)."""
         if self.path is None:  # a live stream to a viewer writes nothing here
             return 0
-        need = 64 << 10
-        if block is not None:
-            need += 24 * block.n * (len(block.series) + 1)
-            need += 2 * sum(np.asarray(getattr(block, f)).nbytes
-                            for f in ("dm_maps", "residual_maps", "optical_gains"))
-        if exposures is not None:
-            need += 2 * np.asarray(exposures, np.float32).nbytes
-        return need
+        return rrd_space_needed(block, exposures)
 
     # -- helpers ---------------------------------------------------------------------
     def _log_switches(
