@@ -307,12 +307,19 @@ def _entry_lock(path: Path) -> Iterator[None]:
 
 
 # -- parts of the key ---------------------------------------------------------------------------
+def array_field(value: np.ndarray) -> dict[str, Any]:
+    """What a key holds for an array field: its SHA-256, dtype and shape. A caller that
+    keys several products on one large array can hash it once and pass this instead
+    (the same key document)."""
+    return {"sha256": hashlib.sha256(np.ascontiguousarray(value).tobytes()).hexdigest(),
+            "dtype": value.dtype.str, "shape": list(value.shape)}
+
+
 def _jsonable(value: Any) -> Any:
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, np.ndarray):
-        return {"sha256": hashlib.sha256(np.ascontiguousarray(value).tobytes()).hexdigest(),
-                "dtype": value.dtype.str, "shape": list(value.shape)}
+        return array_field(value)
     if isinstance(value, (tuple, set, frozenset)):
         return sorted(value) if isinstance(value, (set, frozenset)) else list(value)
     if isinstance(value, Path):

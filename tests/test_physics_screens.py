@@ -119,6 +119,14 @@ def mean_se(b: np.ndarray) -> tuple[float, float]:
 
 
 # -- the theory functions themselves ---------------------------------------------------
+def test_the_gamma_constants_are_scipys_to_the_bit():
+    """turbulence.py writes Gamma(6/5), Gamma(11/6), Gamma(5/6) out (no scipy.special at a
+    warm start): they must be scipy's doubles exactly, or every product's bits change."""
+    assert gamma(6.0 / 5.0) == turbulence.GAMMA_6_5
+    assert gamma(11.0 / 6.0) == turbulence.GAMMA_11_6
+    assert gamma(5.0 / 6.0) == turbulence.GAMMA_5_6
+
+
 def test_turbulence_formulas_against_quadrature():
     """The library's von Karman formulas agree with the spectrum they claim to come from."""
     # Kolmogorov: 2 int Phi (1 - J0) = 6.88 (r/r0)^5/3 fixes the spectrum's constant

@@ -123,39 +123,50 @@ def _child(path: str, run_name: str, reply_fd: int) -> int:
     for s in (signal.SIGINT, signal.SIGTERM):  # the run decides when the file is closed
         signal.signal(s, signal.SIG_IGN)
     replies = os.fdopen(reply_fd, "wb")
-
-    def answer(error: str | None) -> None:
-        pickle.dump(error, replies)
-        replies.flush()
-
     try:
-        from aoctl.record.rerun_rec import RerunRecorder, new_recording_id
-
-        recorder = RerunRecorder(path, new_recording_id(run_name), run_name)
-    except Exception as exc:  # noqa: BLE001 - reported to the run, which ends it
-        answer(f"{type(exc).__name__}: {exc}")
-        return 1
-    answer(None)
-    failed = False
-    requests = sys.stdin.buffer
-    while True:
         try:
-            method, args = pickle.load(requests)
-        except EOFError:  # the run went away without closing: the file stays "running"
-            recorder.leave()
-            return 0
+            from aoctl.record.rerun_rec import RerunRecorder, new_recording_id
+
+            recorder = RerunRecorder(path, new_recording_id(run_name), run_name)
+        except Exception as exc:  # noqa: BLE001 - reported to the run, which ends it
+            _answer(replies, f"{type(exc).__name__}: {exc}")
+            return 1
+        try:
+            _serve(recorder, sys.stdin.buffer, replies)
+        except (EOFError, OSError, pickle.UnpicklingError):  # the run went away without
+            recorder.leave()  # closing (killed): the file ends as written, "running"
+        return 0
+    except OSError:  # the run is gone before the first answer
+        return 0
+    finally:
+        with contextlib.suppress(OSError):
+            replies.close()
+
+
+def _answer(replies: Any, error: str | None) -> None:
+    pickle.dump(error, replies)
+    replies.flush()
+
+
+def _serve(recorder: Any, requests: Any, replies: Any) -> None:
+    """Answer the open, then make each call until ``close``; EOFError at an early end."""
+    _answer(replies, None)
+    failed = False
+    while True:
+        method, args = pickle.load(requests)
         if method not in METHODS or failed:
-            answer(f"{method}: refused" + (" after an earlier failure" if failed else ""))
+            _answer(replies, f"{method}: refused" +
+                    (" after an earlier failure" if failed else ""))
             continue
         try:
             getattr(recorder, method)(*args)
         except Exception as exc:  # noqa: BLE001 - reported to the run at this call
             failed = True
-            answer(f"{type(exc).__name__}: {exc}")
+            _answer(replies, f"{type(exc).__name__}: {exc}")
             continue
-        answer(None)
+        _answer(replies, None)
         if method == "close":
-            return 0
+            return
 
 
 if __name__ == "__main__":

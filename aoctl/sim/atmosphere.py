@@ -28,6 +28,7 @@ import numpy as np
 from numpy.lib.stride_tricks import as_strided
 from scipy import sparse
 
+from .. import cache
 from . import cached
 from .boiling import BoilingStream, ScaleBoilingStream, alpha_of
 from .config import R0_WAVELENGTH_NM, AtmosphereConfig, seeing_to_r0
@@ -66,8 +67,12 @@ class LayerStream:
     def __init__(
         self, points: np.ndarray, pitch: float, functionals: np.ndarray, r0: float, L0: float,
         speed: float, direction_deg: float, rng: np.random.Generator, turns: bool = False,
+        keys: dict[str, object] | None = None,
     ) -> None:
+        """``keys``: a dict shared by the layers of one atmosphere (same functionals), in
+        which the functionals' cache-key hash is kept once computed."""
         self.pitch = pitch
+        self._keys = {} if keys is None else keys
         self.speed = speed
         self.direction_deg = direction_deg
         self._points = points
@@ -107,8 +112,10 @@ class LayerStream:
             self._F = np.ascontiguousarray(self._functionals_nm.T, dtype=np.float32)
             return
         # functionals (n_func, n_points) -> layer frame (n_func, Lx * ny), in nm per rad
+        if "functionals_nm" not in self._keys:  # ~4 MB hashed: once per atmosphere
+            self._keys["functionals_nm"] = cache.array_field(self._functionals_nm)
         self.W = cached.layer_functionals(
-            points, pitch, direction_deg, self._functionals_nm,
+            points, pitch, direction_deg, self._keys["functionals_nm"],
             lambda: np.ascontiguousarray((self.P.T @ self._functionals_nm).T, dtype=np.float32))
 
     def turn(self, direction_deg: float) -> None:
@@ -339,11 +346,12 @@ class Atmosphere:
         self.start_time_s = start_time_s
         self.frame = 0
         walk = cfg.wind_walk
+        keys: dict[str, object] = {}  # the layers' functionals are the same: hashed once
         self.layers = [
             LayerStream(
                 points, pitch, functionals, self.r0_ref * frac ** (-3.0 / 5.0),
                 cfg.L0_m, speed, direction, np.random.default_rng(rng.integers(2**63)),
-                turns=walk is not None and speed > 0,
+                turns=walk is not None and speed > 0, keys=keys,
             )
             for speed, direction, frac in merge_layers(cfg)
         ]

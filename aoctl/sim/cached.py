@@ -74,10 +74,11 @@ def functionals(calibration_key: str, cfg: SystemConfig,
 
 
 def layer_functionals(points: np.ndarray, pitch: float, direction_deg: float,
-                      functionals_nm: np.ndarray, build: Callable[[], np.ndarray]
-                      ) -> np.ndarray:
+                      functionals_nm: np.ndarray | dict[str, Any],
+                      build: Callable[[], np.ndarray]) -> np.ndarray:
     """A frozen-flow layer's functionals in its frame (``LayerStream._map``'s W) for the
-    pupil ``points``, ``pitch``, wind direction and the functionals (hashed)."""
+    pupil ``points``, ``pitch``, wind direction and the functionals (hashed; or their
+    ``cache.array_field``, hashed once for all layers)."""
     fields = {"points": points, "pitch": pitch, "direction_deg": direction_deg,
               "functionals_nm": functionals_nm}
     return cached("layer-functionals", fields, lambda: {"W": build()}, code=LAYER_CODE)["W"]

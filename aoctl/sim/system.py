@@ -32,7 +32,6 @@ from .dm import DeformableMirror, make_dm
 from .grid import PupilGrid, make_grid
 from .model_errors import InstrumentTruth, build_truth
 from .modes import ModalBasis, make_kl_basis
-from .pyramid import DiffractivePyramid
 from .turbulence import RAD500_TO_NM, variance_beyond_square
 from .wfs import FrameSensor, LinearSensor, WavefrontSensor, make_linear_pyramid
 
@@ -183,6 +182,8 @@ def build_system(cfg: SystemConfig, L0: float) -> AOSystem:
         cfg, L0, lambda: make_kl_basis(grid, dm.influence.toarray(), L0))
     wfs: WavefrontSensor
     if cfg.wfs.model == "pyramid":
+        from .pyramid import DiffractivePyramid  # scipy.fft: only for the diffractive model
+
         wfs = DiffractivePyramid(grid, cfg.wfs, cfg.frame_rate_hz)
         reference = wfs.measure(np.zeros(grid.n_points))  # S_ref: flat wavefront
     else:

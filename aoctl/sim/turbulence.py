@@ -11,16 +11,20 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.special import gamma, kv
 
 RAD500_TO_NM = 500.0 / (2.0 * math.pi)
 
+#: scipy.special.gamma(6/5), (11/6), (5/6) to the bit (tests/test_physics_screens.py checks
+#: them), written out so that a warm start does not import scipy.special (~0.1 s) for three
+#: numbers; math.gamma differs in the last bit, which would change every screen's bits.
+#: The covariance imports scipy.special for its Bessel function K_(5/6).
+GAMMA_6_5, GAMMA_11_6, GAMMA_5_6 = 0.9181687423997608, 0.9406558582567717, 1.1287870299081262
 # (24/5 Gamma(6/5))^(5/6): the constant that makes D(r) = 6.88 (r/r0)^(5/3).
-_K = (24.0 / 5.0 * gamma(6.0 / 5.0)) ** (5.0 / 6.0)
+_K = (24.0 / 5.0 * GAMMA_6_5) ** (5.0 / 6.0)
 #: Variance of von Karman phase: C(0) = VK_VARIANCE_COEF (L0/r0)^(5/3) [rad^2].
-VK_VARIANCE_COEF = gamma(11.0 / 6.0) * gamma(5.0 / 6.0) / (2.0 * math.pi ** (8.0 / 3.0)) * _K
+VK_VARIANCE_COEF = GAMMA_11_6 * GAMMA_5_6 / (2.0 * math.pi ** (8.0 / 3.0)) * _K
 #: Phase power spectrum: Phi(f) = PSD_COEF r0^(-5/3) (f^2 + 1/L0^2)^(-11/6) [rad^2 m^2].
-PSD_COEF = _K * gamma(11.0 / 6.0) ** 2 / (2.0 * math.pi ** (11.0 / 3.0))
+PSD_COEF = _K * GAMMA_11_6 ** 2 / (2.0 * math.pi ** (11.0 / 3.0))
 
 
 def phase_covariance(r: np.ndarray, r0: float, L0: float) -> np.ndarray:
@@ -29,6 +33,8 @@ def phase_covariance(r: np.ndarray, r0: float, L0: float) -> np.ndarray:
     C(r) = (L0/r0)^(5/3) Gamma(11/6) / (2^(5/6) pi^(8/3)) (24/5 Gamma(6/5))^(5/6)
            (2 pi r / L0)^(5/6) K_(5/6)(2 pi r / L0)
     """
+    from scipy.special import kv
+
     r = np.asarray(r, dtype=float)
     x = 2.0 * math.pi * r / L0
     scale = (L0 / r0) ** (5.0 / 3.0)
@@ -36,7 +42,7 @@ def phase_covariance(r: np.ndarray, r0: float, L0: float) -> np.ndarray:
     small = x < 1e-10
     xs = x[~small]
     out[~small] = (
-        scale * 2.0 ** (-5.0 / 6.0) * gamma(11.0 / 6.0) / math.pi ** (8.0 / 3.0) * _K
+        scale * 2.0 ** (-5.0 / 6.0) * GAMMA_11_6 / math.pi ** (8.0 / 3.0) * _K
         * xs ** (5.0 / 6.0) * kv(5.0 / 6.0, xs)
     )
     out[small] = scale * VK_VARIANCE_COEF
