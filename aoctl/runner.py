@@ -240,10 +240,10 @@ def _open_records(run_dir: Path, plan: Plan, resolved: dict[str, Any], engine: s
     if plan.record.rerun:  # written by a child process, fed from a thread: the loop goes on
         from .record.background import BackgroundRecorder
         from .record.rerun_space import rrd_space_needed
-        from .record.rrd_process import ProcessRecorder
+        from .record.rrd_process import open_rrd
 
         rrd = run_dir / "recording.rrd"
-        recorders.append(BackgroundRecorder(lambda: ProcessRecorder(rrd, run_dir.name), rrd,
+        recorders.append(BackgroundRecorder(lambda: open_rrd(rrd, run_dir.name), rrd,
                                             rrd_space_needed))
     if live is not None:
         recorders.append(live)

@@ -118,6 +118,16 @@ class ProcessRecorder:
             self._end()
 
 
+def open_rrd(path: str | Path, run_name: str) -> Any:
+    """The run's ``.rrd`` recorder: in a child process where file descriptors can be passed
+    to it (POSIX), else in line (``RerunRecorder``)."""
+    if os.name == "posix":
+        return ProcessRecorder(path, run_name)
+    from aoctl.record.rerun_rec import RerunRecorder, new_recording_id
+
+    return RerunRecorder(path, new_recording_id(run_name), run_name)
+
+
 def _child(path: str, run_name: str, reply_fd: int) -> int:
     """The child: open the recorder, then make each call read from stdin and answer."""
     for s in (signal.SIGINT, signal.SIGTERM):  # the run decides when the file is closed
