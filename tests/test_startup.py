@@ -71,8 +71,10 @@ main()
 """
 #: What the first frame does not need: the recording's SDK (its own process writes the
 #: .rrd), the figures and statistics of the summary, scipy.signal (aoctl.sim.lfilter),
-#: Hydra on a warm plan cache.
-NOT_BEFORE_THE_FIRST_FRAME = {*HEAVY, "pyarrow", "scipy.signal", "scipy.stats"}
+#: scipy.special and scipy.fft (the covariance's Bessel function and the diffractive
+#: pyramid, cold builds only), Hydra on a warm plan cache.
+NOT_BEFORE_THE_FIRST_FRAME = {*HEAVY, "pyarrow", "scipy.signal", "scipy.stats",
+                              "scipy.special", "scipy.fft"}
 
 
 def test_nothing_the_first_frame_does_not_need_is_imported_before_it(tmp_path: Path):
