@@ -154,6 +154,18 @@ def reduction(calibration_key: str | None, D: np.ndarray, n_modes: int) -> np.nd
                   build, code=CALIBRATION_CODE)["a"]
 
 
+def command_gram(calibration_key: str | None, command: np.ndarray) -> np.ndarray:
+    """CM CM^T, the shape of the WFS noise's modal covariance (``AOSystem.noise_covariance``;
+    a ~20 ms product of the loop's set-up), cached when the calibration key is known."""
+    def build() -> dict[str, np.ndarray]:
+        return {"g": command @ command.T}
+
+    if calibration_key is None:
+        return build()["g"]
+    return cached("command-gram", {"calibration": calibration_key}, build,
+                  code=CALIBRATION_CODE)["g"]
+
+
 def screen_operators(ny: int, dx: float, r0: float, L0: float, block: int,
                      build: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     """The extrusion operators (A, B, stencil) of a screen ``ny`` points across."""

@@ -126,7 +126,7 @@ class AOSystem:
         frame by frame instead; this is what a controller may assume).
         """
         sigma = self.wfs.slope_noise(h_mag, self.area_m2)  # slope units: CM makes them nm
-        return sigma**2 * (self.command @ self.command.T)
+        return sigma**2 * cached.command_gram(self.calibration_key, self.command)
 
     def modal_gains(self, n_modes: int, gain: float, lo_gain: float, ho_gain: float,
                     cof_lod: float) -> np.ndarray:
