@@ -51,6 +51,9 @@ class ProcessRecorder:
             self._proc = subprocess.Popen(
                 [sys.executable, "-m", "aoctl.record.rrd_process", str(self.path), run_name,
                  str(reply_w)], stdin=subprocess.PIPE, pass_fds=(reply_w,), env=env)
+        except BaseException:
+            os.close(reply_r)
+            raise
         finally:
             os.close(reply_w)
         self._replies = os.fdopen(reply_r, "rb")
