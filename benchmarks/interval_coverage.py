@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import t as stats_t
 from threadpoolctl import threadpool_limits
 
 from aoctl.metrics.intervals import log_ratio, memory_frames, ratio_interval
@@ -158,12 +159,16 @@ def _cells(results: list[dict]) -> list[tuple[str, float, float]]:
 
 
 def markdown(results: list[dict], pair: tuple[str, str] = ("old", "new")) -> str:
-    """The coverage table of docs/statistics.md: ``pair`` coverages, Wilson of the second."""
+    """The coverage table of docs/statistics.md: ``pair`` covered counts, Wilson of the second.
+
+    Counts, not percentages: with 50 to 200 seeds per cell a rounded percentage hides
+    whether, e.g., 196 or 197 of 200 covered (the 90-98 % band ends between them).
+    """
     cols = [(s, st) for s in SERIES for st in ("median", "std")]
     by = {(r["case"], r["run_s"], r["length_s"], r["series"], r["ratio"], r["method"]): r
           for r in results}
     head = ["Case", "Run", "Length", "Seeds", "True ratio (median, Keck)",
-            *(f"{st} {s}: {pair[0]} / {pair[1]} [Wilson 95 %]" for s, st in cols)]
+            *(f"{st} {s}: covered, {pair[0]} / {pair[1]} [Wilson 95 %]" for s, st in cols)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for case, dur, T in _cells(results):
         any_row = by[(case, dur, T, "Keck", "median", "new")]
@@ -171,7 +176,7 @@ def markdown(results: list[dict], pair: tuple[str, str] = ("old", "new")) -> str
         for s, st in cols:
             old, new = by[(case, dur, T, s, st, pair[0])], by[(case, dur, T, s, st, pair[1])]
             lo, hi = new["coverage_wilson95"]
-            cells_text.append(f"{old['coverage']:.0%} / **{new['coverage']:.0%}** "
+            cells_text.append(f"{old['covered']} / **{new['covered']}** "
                               f"[{lo:.2f}, {hi:.2f}]")
         lines.append(f"| {case} | {dur:g} s | {T:g} s | {any_row['seeds']} | "
                      f"{any_row['true_ratio']:.3f} | " + " | ".join(cells_text) + " |")
@@ -206,6 +211,63 @@ def variance_time(cache: Path = CACHE, emit=print) -> list[dict]:
             out.append(row)
             emit(json.dumps(row))
     return out
+
+
+def fgn(n: int, H: float, draws: int, rng: np.random.Generator) -> np.ndarray:
+    """``2 draws`` exact fractional Gaussian noise series of ``n`` unit-variance samples.
+
+    Circulant embedding of the fGn autocovariance (Davies & Harte 1987; its eigenvalues are
+    non-negative for every H, Craigmile 2003); the real and imaginary parts of one complex
+    draw are two independent series.
+    """
+    k = np.arange(n + 1)
+    g = 0.5 * (np.abs(k + 1) ** (2 * H) - 2 * k ** (2 * H) + np.abs(k - 1) ** (2 * H))
+    lam = np.clip(np.fft.fft(np.concatenate([g, g[-2:0:-1]])).real, 0.0, None)
+    w = rng.standard_normal((draws, lam.size)) + 1j * rng.standard_normal((draws, lam.size))
+    z = np.fft.fft(np.sqrt(lam / lam.size) * w, axis=1)
+    return np.concatenate([z.real[:, :n], z.imag[:, :n]])
+
+
+#: Hurst exponents of the fGn check: H = 0.5 is no memory beyond a frame, H -> 1 memory
+#: that never ends; the variance-time slope of block means is 2 H - 2 (Beran 1994, Sec. 2.3).
+FGN_H = (0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
+
+
+def fgn_calibration(emit=print, T: int = 1024, draws: int = 1000) -> list[dict]:
+    """Coverage of the variance-time interval on exact long-memory nulls (docs/statistics.md).
+
+    Two adjacent ``T``-frame halves of ``100 + fGn(H)`` (true ratio 1), ``2 draws`` pairs
+    per H, through :func:`ratio_interval` with no memory (the variance-time method, as a
+    segment shorter than its memory gets). Fractional Gaussian noise is self-similar: the
+    variance-time relation of its block means (and so, asymptotically, of block medians:
+    Hermite rank 1) is exactly the power law the method extrapolates, so the median rows
+    measure the method's own calibration as a function of the memory (H) alone. The
+    squared deviations behind the std have Hermite rank 2: memory 2 H - 1 for H > 3/4
+    and none below (Taqqu 1975), so the std rows see less memory at the same H. Also
+    ``var_ratio``, mean estimated variance of the log ratio over its variance across the
+    pairs, and ``q95``, the 95 % point of |log ratio| / se (t with 3 dof: 3.18).
+    """
+    rows = []
+    for H in FGN_H:
+        x = 100.0 + fgn(2 * T, H, draws, np.random.default_rng([16, int(round(H * 100))]))
+        for stat in ("median", "std"):
+            L, se = [], []
+            for pair in x:
+                r = ratio_interval(pair[:T], pair[T:], stat, memory=None)
+                L.append(log_ratio(pair[:T], pair[T:], stat))
+                se.append(r["se_log"])
+            L, se = np.array(L), np.array(se)
+            q = float(stats_t.ppf(0.975, 3))
+            k = int(np.sum(np.abs(L) <= q * se))
+            lo, hi = wilson(k, L.size)
+            row = {"name": "fgn_calibration", "H": H, "stat": stat, "frames": T, "pairs": L.size,
+                   "covered": k, "coverage": round(k / L.size, 3),
+                   "coverage_wilson95": [round(lo, 3), round(hi, 3)],
+                   "var_ratio": round(float(np.mean(se**2) / np.mean(L**2)), 2),
+                   "q95": round(float(np.quantile(np.abs(L) / se, 0.95)), 2)}
+            rows.append(row)
+            emit(json.dumps(row))
+    return rows
 
 
 def plot(results: list[dict], examples: dict, path: Path) -> None:
@@ -265,6 +327,7 @@ def bench_coverage(args) -> None:
                                                 flush=True))
         t1 = time.perf_counter()
         variance_time(cache)
+        fgn_calibration()
         results = analyse(cache)
     print(markdown(results), flush=True)
     print(markdown(results, ("kernel", "variance-time")), flush=True)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.signal import lfilter
+from scipy.stats import t as stats_t
 
 from aoctl.metrics.intervals import (
     contrast_variance,
@@ -141,3 +142,61 @@ def test_degenerate_input_gives_no_interval():
     assert out["dof"] == pytest.approx(3.0) and out["bandwidth"] == 500
     assert out["method"] == "kernel"
     assert ratio_interval(a, a * 0.8, "median")["method"] == "variance-time"
+
+
+def fgn_pairs(n: int, H: float, draws: int, rng: np.random.Generator) -> np.ndarray:
+    """``2 draws`` exact fGn series of ``n`` samples (circulant embedding, Davies & Harte 1987)."""
+    k = np.arange(n + 1)
+    g = 0.5 * (np.abs(k + 1) ** (2 * H) - 2 * k ** (2 * H) + np.abs(k - 1) ** (2 * H))
+    lam = np.clip(np.fft.fft(np.concatenate([g, g[-2:0:-1]])).real, 0.0, None)
+    w = rng.standard_normal((draws, lam.size)) + 1j * rng.standard_normal((draws, lam.size))
+    z = np.fft.fft(np.sqrt(lam / lam.size) * w, axis=1)
+    return np.concatenate([z.real[:, :n], z.imag[:, :n]])
+
+
+def variance_time_coverage_theory(H: float, reps: int = 200_000) -> float:
+    """Coverage of the variance-time t3 interval when the quarter-segment statistics are fGn.
+
+    The method sees two segments as 8 quarter-block statistics; for block means of fGn
+    these are themselves fGn with the same H (self-similarity), a Gaussian vector with a
+    known 8 x 8 covariance. Monte Carlo of that vector through the method's arithmetic
+    (slope of the log half-mean-square adjacent differences at T/2, T/4 clipped to
+    [-1, 0], weighted intercept, extrapolated to 2 D(T)) gives its coverage exactly.
+    """
+    k = np.arange(8)
+    g = 0.5 * (np.abs(k + 1) ** (2 * H) - 2 * k ** (2 * H) + np.abs(k - 1) ** (2 * H))
+    y = np.random.default_rng(99).standard_normal((reps, 8)) @ np.linalg.cholesky(
+        g[np.abs(k[:, None] - k[None, :])]).T
+    logs_d, w = [], []
+    for blocks in (2, 4):
+        b = y.reshape(reps, 2, blocks, -1).mean(axis=3)  # (segment, block)
+        d = np.diff(b, axis=2).reshape(reps, -1)
+        logs_d.append(np.log(np.mean(d**2, axis=1) / 2))
+        w.append(d.shape[1])
+    l = np.log([2.0, 1.0])  # T/2, T/4 with T = 4 quarters
+    slope = np.clip((logs_d[1] - logs_d[0]) / (l[1] - l[0]), -1.0, 0.0)
+    intercept = (w[0] * (logs_d[0] - slope * l[0]) + w[1] * (logs_d[1] - slope * l[1])) / sum(w)
+    var = 2 * np.exp(intercept + slope * math.log(4.0))
+    L = y[:, :4].mean(axis=1) - y[:, 4:].mean(axis=1)
+    return float(np.mean(np.abs(L) <= stats_t.ppf(0.975, 3) * np.sqrt(var)))
+
+
+@pytest.mark.parametrize("H", [0.5, 0.9])
+def test_variance_time_coverage_on_exact_long_memory_follows_its_theory(H):
+    """fGn nulls: the median interval covers as the method's exact-law theory says.
+
+    The theory (0.98 at H = 0.5: no memory, where clipping the slope at -1 keeps only the
+    over-estimates; 0.94 at H = 0.9) bounds the method's calibration over all memories,
+    docs/statistics.md. 1000 pairs of 512-frame halves: 3 binomial standard deviations
+    (0.013 at 0.98, 0.023 at 0.94), plus 0.01 because block medians of fGn are only
+    asymptotically its block means (Hermite rank 1).
+    """
+    theory = variance_time_coverage_theory(H)
+    x = 100.0 + fgn_pairs(1024, H, 500, np.random.default_rng([16, int(H * 100)]))
+    hits = 0
+    for pair in x:
+        lo, hi = ratio_interval(pair[:512], pair[512:], "median", memory=None)["ci"]
+        hits += lo <= 1 <= hi
+    sd = math.sqrt(theory * (1 - theory) / x.shape[0])
+    assert abs(hits / x.shape[0] - theory) <= 3 * sd + 0.01, (hits, theory)
+    assert 0.92 <= theory <= 0.99
