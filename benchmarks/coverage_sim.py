@@ -82,6 +82,18 @@ JOBS = (("null", 10.0, 200), ("switch", 10.0, 200), ("null_seeing", 10.0, 200),
         ("switch", 120.0, 50), ("null_seeing", 120.0, 50))
 
 
+#: Seconds between rewrites of a case's cache file: a 120 s case holds 2.2 MB per seed, and
+#: rewriting it after every seed took as long as simulating one.
+SAVE_EVERY_S = 120.0
+
+
+def _save(path: Path, arrays: dict) -> None:
+    """Write the case's cache file atomically: an interrupted study keeps what it had."""
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **arrays)
+    tmp.replace(path)
+
+
 def simulate(cache: Path, jobs=JOBS, log=print) -> None:
     """Fill ``cache`` (an .npz per case and length) with realisations; resumes if present."""
     cache.mkdir(parents=True, exist_ok=True)
@@ -95,6 +107,7 @@ def simulate(cache: Path, jobs=JOBS, log=print) -> None:
             path = cache / f"{case}_{dur:g}s.npz"
             done = dict(np.load(path)) if path.is_file() else {}
             plan, index = load(case, dur)
+            saved, dirty = time.perf_counter(), False
             for k in range(count):
                 seed = {"long_g04": 1000, "long_g03": 1000, "null_seeing": 300}.get(case, 100) + k
                 if f"wfs_rms_nm_{seed}" in done:
@@ -107,12 +120,15 @@ def simulate(cache: Path, jobs=JOBS, log=print) -> None:
                 for key, v in r.items():
                     done[f"{key}_{seed}"] = v
                 done[f"night_{seed}"] = np.array(night)
-                tmp = path.with_suffix(".tmp.npz")
-                np.savez(tmp, **done)
-                tmp.replace(path)  # atomic: an interrupted study keeps what it had
+                dirty = True
+                if time.perf_counter() - saved > SAVE_EVERY_S:
+                    _save(path, done)
+                    saved, dirty = time.perf_counter(), False
                 n = r["segment"].size + SETTLE_FRAMES
                 log(f"{case} seed {seed}: {n / (time.perf_counter() - t1):.0f} frames/s "
                     f"({time.perf_counter() - t0:.0f} s so far)")
+            if dirty:
+                _save(path, done)
     log(f"simulation done in {time.perf_counter() - t0:.0f} s")
 
 

@@ -213,6 +213,43 @@ def variance_time(cache: Path = CACHE, emit=print) -> list[dict]:
     return out
 
 
+def studentised(cache: Path = CACHE, emit=print) -> list[dict]:
+    """Per cell: how the kernel's and the variance-time method's standard errors fit the spread.
+
+    For each cell, series and statistic, over its seeds: ``var_ratio``, the mean squared
+    standard error of the log ratio over the mean squared error of the log ratio itself
+    (1 for an unbiased variance), and ``q95``, the 95 % point of |error| / se, to set
+    against Student's t with 3 dof (3.18) and against :func:`fgn_calibration`'s rows.
+    """
+    truth = truths(cache)
+    out = []
+    for case, dur, T_s in CELLS:
+        runs = load(cache, case, dur)
+        if not runs or (case == "switch" and not truth):
+            continue
+        T = int(T_s * RATE)
+        for label, key in SERIES.items():
+            for stat in ("median", "std"):
+                target = math.log(truth[(key, stat)]) if case == "switch" else 0.0
+                err, se = [], {"kernel": [], "variance-time": []}
+                for run in runs.values():
+                    a, b = halves(run, key, T)
+                    err.append(log_ratio(a, b, stat) - target)
+                    for m, mem in (("kernel", 0), ("variance-time", None)):
+                        se[m].append(ratio_interval(a, b, stat, memory=mem)["se_log"])
+                e = np.abs(np.array(err))
+                row = {"name": "studentised", "case": case, "run_s": dur, "length_s": T_s,
+                       "series": label, "ratio": stat, "seeds": e.size,
+                       "rms_error_log": round(float(np.sqrt(np.mean(e**2))), 4)}
+                for m, v in se.items():
+                    v = np.array(v)
+                    row[m] = {"var_ratio": round(float(np.mean(v**2) / np.mean(e**2)), 2),
+                              "q95": round(float(np.quantile(e / v, 0.95)), 2)}
+                out.append(row)
+                emit(json.dumps(row))
+    return out
+
+
 def fgn(n: int, H: float, draws: int, rng: np.random.Generator) -> np.ndarray:
     """``2 draws`` exact fractional Gaussian noise series of ``n`` unit-variance samples.
 
@@ -328,6 +365,7 @@ def bench_coverage(args) -> None:
         t1 = time.perf_counter()
         variance_time(cache)
         fgn_calibration()
+        studentised(cache)
         results = analyse(cache)
     print(markdown(results), flush=True)
     print(markdown(results, ("kernel", "variance-time")), flush=True)

@@ -38,8 +38,11 @@ adjacent blocks of ``l`` frames inside each segment, ``D`` at ``l = T/2`` and ``
 ``log D = a + b log l`` (``b`` clipped to [-1, 0]: from no memory to no averaging at
 all), extrapolated to ``Var(L) = 2 D(T)`` (the aggregated-variance method of long-memory
 statistics, Beran 1994, Sec. 4.4). It rests on 8 block differences, so about 4
-independent ones: Student's t with 3 degrees of freedom. docs/statistics.md measures the
-coverage of both on the simulator's null comparisons and a comparison of known ratio.
+independent ones: Student's t with 3 degrees of freedom. On exact long memory
+(fractional Gaussian noise) that interval covers 98 % with no memory and 93 % at
+H = 0.95: too few block differences to measure the slope at the segment's scale.
+docs/statistics.md measures the coverage of both on the simulator's null comparisons and
+a comparison of known ratio.
 """
 
 from __future__ import annotations
