@@ -78,8 +78,8 @@ def run_case(system, plan, index: int, seed: int, night_time_s: float = 0.0):
 #: (case, dataset length [s], realisations), cheapest first. The 10 s runs give the 1 s and
 #: 5 s comparisons, the 120 s runs the 60 s ones; the long runs the switch's true ratio.
 JOBS = (("null", 10.0, 200), ("switch", 10.0, 200), ("null_seeing", 10.0, 200),
-        ("long_g04", 300.0, 2), ("long_g03", 300.0, 2), ("null", 120.0, 50),
-        ("switch", 120.0, 50), ("null_seeing", 120.0, 50))
+        ("long_g04", 300.0, 2), ("long_g03", 300.0, 2), ("null", 120.0, 175),
+        ("switch", 120.0, 50), ("null_seeing", 120.0, 175))
 
 
 #: Seconds between rewrites of a case's cache file: a 120 s case holds 2.2 MB per seed, and
