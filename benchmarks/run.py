@@ -2,7 +2,8 @@
 
     python benchmarks/run.py            # all benchmarks
     python benchmarks/run.py sim        # one of them
-    python benchmarks/run.py coverage   # the interval coverage study (by name only, ~2 h from an empty cache)
+    python benchmarks/run.py coverage   # the interval coverage study (by name only; ~2 h
+                                        # from an empty cache)
 
 Each line is {"name", "value", "unit", "baseline", "ratio", ...}; ``ratio`` is value over
 baseline (or baseline over value for times), so noisy machines still compare.
