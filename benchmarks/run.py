@@ -26,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from aoctl.control.config import IntegratorConfig  # noqa: E402
 from aoctl.control.integrator import LeakyIntegrator  # noqa: E402
 from aoctl.plan import load_plan  # noqa: E402
+from aoctl.sim import prefetch  # noqa: E402
 from aoctl.sim.atmosphere import Atmosphere  # noqa: E402
 from aoctl.sim.loop import ClosedLoop, Recording, Segment  # noqa: E402
 from aoctl.sim.system import AOSystem, build_system  # noqa: E402
@@ -112,17 +113,16 @@ def _interleaved(loops: dict[str, tuple[Atmosphere, object]], n: int, block: int
                  chunk: int = 5) -> tuple[dict[str, float], float]:
     """Frames/s of each loop, run ``chunk`` blocks at a time in turn in this process, so that
     a load that changes during the run hits all alike; a loop's time includes waiting for
-    its boiling block drawn ahead (``ScaleBoilingStream.wait``: no work runs outside the
+    what it gave the worker thread (``prefetch.drain``: no work runs outside the
     timed loops). Also the peak-RSS growth [MB] after the first round (all loops warm)."""
     busy = dict.fromkeys(loops, 0.0)
     rss0, done = None, 0
     while done < n:
-        for name, (atm, blocks) in loops.items():
+        for name, (_atm, blocks) in loops.items():
             t0 = time.perf_counter()
             for _ in range(chunk):
                 next(blocks, None)
-            if atm.boiling is not None and hasattr(atm.boiling, "wait"):
-                atm.boiling.wait()
+            prefetch.drain()
             busy[name] += time.perf_counter() - t0
         done += chunk * block
         if rss0 is None:

@@ -31,6 +31,7 @@ from scipy import sparse
 from . import cached
 from .boiling import BoilingStream, ScaleBoilingStream, alpha_of
 from .config import R0_WAVELENGTH_NM, AtmosphereConfig, seeing_to_r0
+from .prefetch import share
 from .screens import InfiniteScreen
 from .turbulence import RAD500_TO_NM
 from .wind_walk import WindWalk
@@ -331,7 +332,10 @@ class Atmosphere:
     def __init__(
         self, cfg: AtmosphereConfig, points: np.ndarray, pitch: float, functionals: np.ndarray,
         frame_rate_hz: float, rng: np.random.Generator, start_time_s: float = 0.0,
+        prefetch: bool | None = None,
     ) -> None:
+        """``prefetch``: use the worker thread (``uses_worker``; None: on more than one core,
+        when the boiling per scale is on); the numbers are the same either way."""
         self.cfg = cfg
         self.dt = 1.0 / frame_rate_hz
         self.r0_ref = cfg.r0_los_500nm()
@@ -357,11 +361,62 @@ class Atmosphere:
             else:
                 self.boiling = ScaleBoilingStream(
                     points, pitch, functionals, r0_b, cfg.L0_m,
-                    cfg.boiling.speed_ms or boiling_speed(cfg), frame_rate_hz, b_rng)
+                    cfg.boiling.speed_ms or boiling_speed(cfg), frame_rate_hz, b_rng,
+                    prefetch=prefetch)
         self.wind_walk = None
         if walk is not None:
             self.wind_walk = WindWalk(walk, [(la.speed, la.direction_deg) for la in self.layers],
                                       frame_rate_hz, np.random.default_rng(rng.integers(2**63)))
+        # the worker thread that draws the boiling ahead also takes a share of each block
+        self._share_layers = self.uses_worker
+
+    @property
+    def uses_worker(self) -> bool:
+        """Whether blocks are drawn partly on the worker thread (``prefetch.py``): the
+        boiling field one block ahead, and then some of each block's layers."""
+        return getattr(self.boiling, "_ahead", None) is not None
+
+    def _layer_block(self, i: int, T: int, speed: np.ndarray, w_speed: np.ndarray | None,
+                     w_dir: np.ndarray | None, wind: tuple[np.ndarray, np.ndarray] | None,
+                     phase_frames: np.ndarray | None, exact: np.ndarray | None,
+                     every_frame: bool) -> tuple[np.ndarray, dict, np.ndarray | None]:
+        """Layer i over the next ``T`` frames: (functionals, phases at ``phase_frames``,
+        the phase at every frame if asked), as ``BoilingStream.next_block``; writes row i of
+        ``wind``. Touches layer i only."""
+        layer = self.layers[i]
+        factor, chunks, cuts = speed, [(0, T)], []
+        if wind is not None and layer.turns:
+            if w_speed is None or w_dir is None:
+                raise RuntimeError("a wind log without the wind walk's speeds and directions")
+            factor = speed * w_speed[i] / layer.speed
+            step = self.wind_walk.step_frames
+            at = self.frame + np.arange(T)
+            cuts = np.nonzero((at % step == 0) & (at > 0))[0].tolist()
+            chunks = list(zip([0, *cuts], [*cuts, T], strict=True))
+            chunks = [(a, b) for a, b in chunks if b > a]
+        u = layer.positions(factor, self.dt)
+        vs, fulls = [], []
+        phases: dict[int, np.ndarray] = {}
+        for c0, c1 in chunks:
+            if c0 in cuts:  # a direction step of the wind walk
+                layer.turn(float(w_dir[i, c0]))
+            v, ph = layer.evaluate(u[c0:c1], with_phase=every_frame)
+            vs.append(v)
+            fulls.append(ph)
+            if not every_frame and phase_frames is not None:
+                sel = [(k, int(f)) for k, f in enumerate(phase_frames) if c0 <= f < c1]
+                ex = [True if exact is None else bool(exact[k]) for k, _ in sel]
+                ps = layer.phases(u[[f for _, f in sel]], np.array(ex, bool))
+                for (_, f), p in zip(sel, ps.T, strict=True):
+                    phases[f] = p
+            if wind is not None:
+                wind[0][i, c0:c1] = factor[c0:c1] * layer.speed
+                wind[1][i, c0:c1] = layer.direction_deg
+        v = vs[0] if len(vs) == 1 else np.concatenate(vs, axis=1)
+        full = None
+        if every_frame:
+            full = fulls[0] if len(fulls) == 1 else np.concatenate(fulls, axis=1)
+        return v, phases, full
 
     def r0_series(self, t_s: np.ndarray) -> np.ndarray:
         """r0 at 500 nm along the line of sight at night times ``t_s`` [m]."""
@@ -391,48 +446,31 @@ class Atmosphere:
         total = None
         phases: dict[int, np.ndarray] = {}
         full = None
-        wind = None
+        wind, w_speed, w_dir = None, None, None
         if self.wind_walk is not None:
             w_speed, w_dir = self.wind_walk.next_block(T)
             wind = (np.empty((len(self.layers), T)), np.empty((len(self.layers), T)))
-        for i, layer in enumerate(self.layers):
-            factor, chunks, cuts = speed, [(0, T)], []
-            if wind is not None and layer.turns:
-                factor = speed * w_speed[i] / layer.speed
-                step = self.wind_walk.step_frames
-                at = self.frame + np.arange(T)
-                cuts = np.nonzero((at % step == 0) & (at > 0))[0].tolist()
-                chunks = list(zip([0, *cuts], [*cuts, T], strict=True))
-                chunks = [(a, b) for a, b in chunks if b > a]
-            u = layer.positions(factor, self.dt)
-            vs, fulls = [], []
-            for c0, c1 in chunks:
-                if c0 in cuts:  # a direction step of the wind walk
-                    layer.turn(float(w_dir[i, c0]))
-                v, ph = layer.evaluate(u[c0:c1], with_phase=every_frame)
-                vs.append(v)
-                fulls.append(ph)
-                if not every_frame and phase_frames is not None:
-                    sel = [(k, int(f)) for k, f in enumerate(phase_frames) if c0 <= f < c1]
-                    ex = [True if exact is None else bool(exact[k]) for k, _ in sel]
-                    ps = layer.phases(u[[f for _, f in sel]], np.array(ex, bool))
-                    for (_, f), p in zip(sel, ps.T, strict=True):
-                        phases[f] = phases[f] + p if f in phases else p
-                if wind is not None:
-                    wind[0][i, c0:c1] = factor[c0:c1] * layer.speed
-                    wind[1][i, c0:c1] = layer.direction_deg
-            v = vs[0] if len(vs) == 1 else np.concatenate(vs, axis=1)
+
+        n_layers = len(self.layers)
+
+        def one(i: int) -> tuple:
+            if i == n_layers:  # the boiling field (independent of the layers)
+                return self.boiling.next_block(T, phase_frames, every_frame)
+            return self._layer_block(i, T, speed, w_speed, w_dir, wind, phase_frames, exact,
+                                     every_frame)
+
+        # the layers and the boiling are independent (each its own screen and generator):
+        # with a worker thread they are shared with it (``prefetch.share``); the sums below
+        # run in the order of the list
+        n_parts = n_layers + (self.boiling is not None)
+        parts = (share(n_parts, one) if self._share_layers
+                 else [one(i) for i in range(n_parts)])
+        for v, part_phases, ph in parts:
             total = v if total is None else total + v
             if every_frame:
-                ph = fulls[0] if len(fulls) == 1 else np.concatenate(fulls, axis=1)
                 full = ph if full is None else full + ph
-        if self.boiling is not None:
-            bv, bph, bfull = self.boiling.next_block(T, phase_frames, every_frame)
-            total = bv if total is None else total + bv
-            if every_frame:
-                full = bfull if full is None else full + bfull
             else:
-                for f, p in bph.items():
+                for f, p in part_phases.items():
                     phases[f] = phases[f] + p if f in phases else p
         total *= amp[None, :].astype(np.float32)
         if full is not None:

@@ -51,6 +51,7 @@ from .atmosphere import Atmosphere
 from .coupled import ModalCoupling, run_coupled_integrator
 from .og_curve import OpticalGainTracker
 from .optical_gains import OpticalGainProbe
+from .prefetch import BlockPrefetch, one_blas_thread
 from .system import AOSystem
 from .telemetry import TelemetryBlock
 from .vibration import Vibrations
@@ -125,6 +126,10 @@ class ClosedLoop:
             if np.any(cov):
                 self.noise_chol = np.linalg.cholesky(
                     cov + 1e-12 * np.trace(cov) / nm * np.eye(nm)).astype(np.float32)
+            # the noise does not depend on the loop: drawn a block ahead with the atmosphere's
+            # worker, if it has one (prefetch.py: the same numbers as drawn when asked)
+            self._noise_ahead = (BlockPrefetch(self._draw_noise, rng) if self.noise_chol is not None
+                                 and getattr(atmosphere, "uses_worker", False) else None)
         else:
             wfs = system.frame_sensor
             if wfs is None:
@@ -167,7 +172,7 @@ class ClosedLoop:
         done = 0
         while done < n_frames:
             T = min(block, n_frames - done)
-            self._block(0, T, [Segment(0, T, controller)])
+            self._step(0, T, [Segment(0, T, controller)])
             done += T
 
     def run(
@@ -183,8 +188,16 @@ class ClosedLoop:
             if should_stop is not None and should_stop():
                 return
             T = min(block, n_frames - start)
-            yield self._block(start, T, segments)
+            yield self._step(start, T, segments)
             start += T
+
+    def _step(self, start: int, T: int, segments: list[Segment]) -> TelemetryBlock:
+        """``_block``; with one BLAS thread while the atmosphere shares its blocks with the
+        worker thread (``Atmosphere.uses_worker``, ``prefetch.one_blas_thread``)."""
+        if not getattr(self.atm, "uses_worker", False):
+            return self._block(start, T, segments)
+        with one_blas_thread():
+            return self._block(start, T, segments)
 
     # -- one block ----------------------------------------------------------------------
     def _block(self, start: int, T: int, segments: list[Segment]) -> TelemetryBlock:
@@ -205,7 +218,8 @@ class ClosedLoop:
         if self.linear:
             m = ol.values[:nm]
             if self.noise_chol is not None:
-                m = m + self.noise_chol @ self.rng.standard_normal((nm, T), dtype=np.float32)
+                draw = self._draw_noise if self._noise_ahead is None else self._noise_ahead.take
+                m = m + draw(T, None)[0]
             m = np.ascontiguousarray(m.T, dtype=np.float64)  # (T, nm)
             if self.reference is not None:  # y = CM (S - S_ref)
                 m -= self.reference
@@ -245,6 +259,13 @@ class ClosedLoop:
                 cmd = self.w0 * C[1 + j] + self.w1 * C[j]
                 self.opd_sink(int(frames[j]), phases[int(j)] - self.system.dm_shape(cmd))
         return self._telemetry(frames, a, Y, C, n_of, seg_of, dropped, ol, phases, W)
+
+    def _draw_noise(self, T: int, state: None) -> tuple[np.ndarray, None]:
+        """The WFS noise in the modes for ``T`` frames, (n_modes_max, T) float32."""
+        if self.noise_chol is None:
+            raise RuntimeError("no noise to draw (noise-free sensor)")
+        nm = self.system.n_modes_max
+        return self.noise_chol @ self.rng.standard_normal((nm, T), dtype=np.float32), state
 
     def _run_frames(self, ctrl: Controller, m, C, Y, lo: int, hi: int) -> None:
         """Generic path: one controller step per frame."""

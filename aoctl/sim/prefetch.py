@@ -12,6 +12,7 @@ generator back to its state before that draw and draws the asked length itself.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
@@ -19,6 +20,7 @@ from typing import Any
 import numpy as np
 
 _POOL: ThreadPoolExecutor | None = None
+_BLAS: Any = None  # threadpoolctl's controller, made on first use (it scans the libraries)
 
 
 def _pool() -> ThreadPoolExecutor:
@@ -27,6 +29,24 @@ def _pool() -> ThreadPoolExecutor:
     if _POOL is None:
         _POOL = ThreadPoolExecutor(1, thread_name_prefix="aoctl-prefetch")
     return _POOL
+
+
+def drain() -> None:
+    """Until the worker has done everything given to it so far (one worker, in order)."""
+    if _POOL is not None:
+        _POOL.submit(lambda: None).result()
+
+
+def one_blas_thread() -> Any:
+    """A context with BLAS on one thread: the loop's thread and the worker then hold the
+    two cores; BLAS threads on top of them would oversubscribe the cores (and OpenBLAS's
+    threads spin between calls). ~10 us per use with a kept controller."""
+    global _BLAS
+    if _BLAS is None:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS = ThreadpoolController()
+    return _BLAS.limit(limits=1, user_api="blas")
 
 
 class BlockPrefetch:
@@ -63,3 +83,33 @@ class BlockPrefetch:
         """Until the block drawn ahead is ready (a benchmark times no work outside its loop)."""
         if self._pending is not None:
             self._pending[3].result()
+
+
+def share(n: int, work: Callable[[int], Any]) -> list[Any]:
+    """``[work(0), ..., work(n - 1)]``, the calls shared between this thread and the worker.
+
+    Each thread takes the next index nobody has taken until none is left, so the split
+    follows what each can do (the worker may still be drawing a stream's next block: then
+    this thread does all). The calls must be independent of each other (each touches its
+    own state): the results are those of calling them in order, bit for bit.
+    """
+    results: list[Any] = [None] * n
+    lock = threading.Lock()
+    taken = [0]
+
+    def run() -> None:
+        while True:
+            with lock:
+                i = taken[0]
+                taken[0] += 1
+            if i >= n:
+                return
+            results[i] = work(i)
+
+    helper = _pool().submit(run)
+    try:
+        run()
+    finally:  # not started yet (the worker busy): nothing left for it; else wait for it
+        if not helper.cancel():
+            helper.result()  # re-raises the worker's error, if any
+    return results

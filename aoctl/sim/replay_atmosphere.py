@@ -137,6 +137,11 @@ class ReplayAtmosphere:
         self.frame = 0
         self.r0 = float(source.fill.r0_m)
 
+    @property
+    def uses_worker(self) -> bool:
+        """As ``Atmosphere.uses_worker``: the synthetic fill's."""
+        return self.synthetic.uses_worker
+
     def sequence(self, frames: np.ndarray) -> np.ndarray:
         """POL (len(frames), n) at absolute frames, period T - B: frames t < B of a pass are
         cos(pi t / 2B) w(T - B + t) + sin(pi t / 2B) w(t), the rest w(t)."""
