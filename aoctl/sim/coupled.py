@@ -198,7 +198,9 @@ def run_coupled_integrator(
         r_prev = C[n0 + lo, n:]
         C[new, n:] = r_prev[None, :] * leak ** np.arange(1, T + 1)[:, None]
         p_rest = w0 * C[lo + 1 : hi + 1, n:] + w1 * C[lo:hi, n:]
-        inputs = np.hstack([m[lo:hi], p_rest])  # u = inputs @ [I | A_n | -R M_r]^T
+        # u = inputs @ [I | A_n | -R M_r]^T; uncontrolled modes never commanded (at rest:
+        # the integrator's own) add nothing, so their columns are left out
+        inputs = np.hstack([m[lo:hi], p_rest]) if p_rest.any() else m[lo:hi]
     else:
         inputs = m[lo:hi]
     acl = np.zeros((k, max(leak_poly.size, n0 + 2)), dtype=complex)
@@ -206,7 +208,8 @@ def run_coupled_integrator(
     acl[:, n0] += L * w0
     acl[:, n0 + 1] += L * w1
     # (2 k, T): [Re; Im] of V^-1 G u, frames along rows, in one product from the inputs
-    uz = np.dot(cache.input_map(key, g, to_z, A_n, RM[:, n:]), inputs.T)
+    in_map = cache.input_map(key, g, to_z, A_n, RM[:, n:])
+    uz = np.dot(in_map[:, : inputs.shape[1]], inputs.T)
     pz = past[:, :n] @ to_z
     z = iir_rows(uz[:k] + 1j * uz[k:], pz[:, :k] + 1j * pz[:, k:], cache.plan(acl))
     C[new, :n] = np.concatenate([z.real, z.imag]).T @ from_z

@@ -151,7 +151,8 @@ class ClosedLoop:
         lines = system.cfg.vibrations  # telescope vibrations: seen by the WFS and the camera
         self.vibrations = None if not lines else Vibrations(
             lines, system.grid.xy, system.functionals, system.cfg.frame_rate_hz,
-            np.random.default_rng(rng.integers(2**63)))
+            np.random.default_rng(rng.integers(2**63)),
+            prefetch=getattr(atmosphere, "uses_worker", False))
         self.reference = None if reference is None else np.asarray(reference, float)
         self.opd_every = opd_every if opd_sink is not None else 0
         self.opd_sink = opd_sink
@@ -489,9 +490,12 @@ class ClosedLoop:
         rel = np.nonzero(frames % self.system.cfg.fitting_sample_every == 0)[0]
         out = np.empty(frames.size)
         held, last = self._oos_var, 0
-        for j in rel:
+        # c^T Q c of the rows c[j - n0] and c[j - n0 - 1] of every sample frame, one product
+        rows = np.concatenate([rel + 1, rel])
+        cq = np.sum((C[rows] @ Q) * C[rows], axis=1)
+        for k, j in enumerate(rel):
             out[last:j] = held
-            held = float(w0 * C[1 + j] @ Q @ C[1 + j] + w1 * C[j] @ Q @ C[j])
+            held = float(w0 * cq[k] + w1 * cq[rel.size + k])
             last = int(j)
         out[last:] = held
         self._oos_var = held

@@ -27,6 +27,7 @@ import numpy as np
 from scipy.signal import lfilter, lfiltic
 
 from .config import VibrationLine
+from .prefetch import BlockPrefetch
 
 MAS = math.pi / 180.0 / 3600.0 / 1000.0  # one milliarcsecond [rad]
 
@@ -46,7 +47,9 @@ class Vibrations:
     """All vibration lines of a dataset: jitter series, their functionals and OPD maps."""
 
     def __init__(self, lines: list[VibrationLine], points: np.ndarray, functionals: np.ndarray,
-                 frame_rate_hz: float, rng: np.random.Generator) -> None:
+                 frame_rate_hz: float, rng: np.random.Generator, prefetch: bool = False) -> None:
+        """``prefetch``: draw each next block's jitter and its functionals on the worker
+        thread (``prefetch.BlockPrefetch``: the same numbers as drawn when asked)."""
         centre = points.mean(axis=0)
         self.lines = list(lines)
         self.shapes = np.stack([
@@ -65,24 +68,34 @@ class Vibrations:
             x1 = rng.standard_normal()
             x2 = r1 * x1 + math.sqrt(max(0.0, 1.0 - r1 * r1)) * rng.standard_normal()
             self._state.append(ln.amplitude_mas * np.array([x1, x2]))
+        self._ahead = BlockPrefetch(self._draw, rng) if prefetch else None
 
     def next_block(self, T: int) -> np.ndarray:
         """Jitter [mas] of every line over the next ``T`` frames, (n_lines, T)."""
+        draw = self._draw if self._ahead is None else self._ahead.take
+        (x, _), self._state = draw(T, self._state)
+        return x
+
+    def _draw(self, T: int, state: list[np.ndarray]
+              ) -> tuple[tuple[np.ndarray, np.ndarray], list[np.ndarray]]:
+        """((jitter (n_lines, T), its functionals), the lines' last two values) from ``state``."""
         out = np.empty((len(self.lines), T))
         e = self.rng.standard_normal((len(self.lines), T))
+        end = []
         for i, ((phi1, phi2, sigma), ln) in enumerate(zip(self._ar, self.lines, strict=True)):
             b, a = [sigma * ln.amplitude_mas], [1.0, -phi1, -phi2]
-            zi = lfiltic(b, a, self._state[i])
+            zi = lfiltic(b, a, state[i])
             out[i] = lfilter(b, a, e[i], zi=zi)[0]
-            self._state[i] = np.array([out[i, -1], out[i, -2] if T > 1 else self._state[i][0]])
-        return out
+            end.append(np.array([out[i, -1], out[i, -2] if T > 1 else state[i][0]]))
+        return (out, self.F @ out.astype(np.float32)), end
 
     def add_to(self, values: np.ndarray, phases: dict[int, np.ndarray],
                full: np.ndarray | None) -> np.ndarray:
         """Add the next block's vibrations to open-loop functionals (in place), the phases
         at the sample frames and, if given, the phase at every frame; returns the jitter."""
-        x = self.next_block(values.shape[1])
-        values += self.F @ x.astype(np.float32)
+        draw = self._draw if self._ahead is None else self._ahead.take
+        (x, fx), self._state = draw(values.shape[1], self._state)
+        values += fx
         for j in phases:
             phases[j] = phases[j] + self.shapes @ x[:, j]
         if full is not None:
