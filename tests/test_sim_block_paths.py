@@ -178,3 +178,50 @@ def test_realistic_loop_with_its_worker_is_the_same_run():
             assert np.array_equal(a.series[name], b.series[name]), name
         assert np.array_equal(a.commands, b.commands)
         assert np.array_equal(a.wind_speed_ms, b.wind_speed_ms)
+
+
+def test_one_blas_thread_holds_while_any_thread_is_inside(monkeypatch):
+    """Overlapping uses from two threads: one BLAS thread from the first entry until the
+    last one leaves, then the count from before (BLAS's thread count is one setting for the
+    process). A stand-in controller records the settings (the tests run BLAS on one
+    thread already, conftest.py)."""
+    import threading
+
+    from aoctl.sim import prefetch as pf
+
+    class Controller:
+        threads, calls = 2, []
+
+        def limit(self, limits, user_api):
+            before, Controller.threads = Controller.threads, limits
+            Controller.calls.append(limits)
+
+            class Limit:
+                def restore_original_limits(self):
+                    Controller.threads = before
+                    Controller.calls.append(before)
+
+            return Limit()
+
+    pf.drain()  # no task of an earlier test still inside
+    assert pf._BLAS_USERS == 0
+    monkeypatch.setattr(pf, "_BLAS", Controller())
+    entered, release = threading.Event(), threading.Event()
+
+    def other() -> None:
+        with pf.one_blas_thread():
+            entered.set()
+            release.wait(10)
+
+    t = threading.Thread(target=other)
+    with pf.one_blas_thread():
+        assert Controller.threads == 1
+        t.start()
+        assert entered.wait(10)
+        with pf.one_blas_thread():  # nested
+            assert Controller.threads == 1
+    assert Controller.threads == 1  # the other thread is still inside
+    release.set()
+    t.join(10)
+    assert Controller.threads == 2
+    assert Controller.calls == [1, 2]  # set once, put back once

@@ -12,8 +12,9 @@ generator back to its state before that draw and draws the asked length itself.
 
 from __future__ import annotations
 
+import contextlib
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
@@ -21,6 +22,9 @@ import numpy as np
 
 _POOL: ThreadPoolExecutor | None = None
 _BLAS: Any = None  # threadpoolctl's controller, made on first use (it scans the libraries)
+_BLAS_LOCK = threading.Lock()
+_BLAS_USERS = 0  # threads inside ``one_blas_thread``
+_BLAS_LIMIT: Any = None  # the limit they share
 
 
 def _pool() -> ThreadPoolExecutor:
@@ -37,16 +41,40 @@ def drain() -> None:
         _POOL.submit(lambda: None).result()
 
 
-def one_blas_thread() -> Any:
-    """A context with BLAS on one thread: the loop's thread and the worker then hold the
-    two cores; BLAS threads on top of them would oversubscribe the cores (and OpenBLAS's
-    threads spin between calls). ~10 us per use with a kept controller."""
-    global _BLAS
-    if _BLAS is None:
-        from threadpoolctl import ThreadpoolController
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """BLAS on one thread while any thread is inside (the loop's blocks and the worker's
+    tasks): the two threads then hold the two cores; BLAS threads on top of them would
+    oversubscribe the cores (and OpenBLAS's idle threads spin). BLAS's thread count is one
+    setting for the process, so the first to enter sets it and the last to leave puts it
+    back (a count: nested and overlapping uses from both threads are safe)."""
+    global _BLAS, _BLAS_USERS, _BLAS_LIMIT
+    with _BLAS_LOCK:
+        if _BLAS_USERS == 0:
+            if _BLAS is None:  # made on first use: it scans the loaded libraries
+                from threadpoolctl import ThreadpoolController
 
-        _BLAS = ThreadpoolController()
-    return _BLAS.limit(limits=1, user_api="blas")
+                _BLAS = ThreadpoolController()
+            _BLAS_LIMIT = _BLAS.limit(limits=1, user_api="blas")  # set at once
+        _BLAS_USERS += 1
+    try:
+        yield
+    finally:
+        with _BLAS_LOCK:
+            _BLAS_USERS -= 1
+            if _BLAS_USERS == 0 and _BLAS_LIMIT is not None:
+                _BLAS_LIMIT.restore_original_limits()
+                _BLAS_LIMIT = None
+
+
+def _one_thread(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``fn`` run under ``one_blas_thread`` (a task of the worker)."""
+
+    def run(*args: Any) -> Any:
+        with one_blas_thread():
+            return fn(*args)
+
+    return run
 
 
 class BlockPrefetch:
@@ -76,7 +104,8 @@ class BlockPrefetch:
         if out is None:
             out = self.draw(T, state)
         rng_before = self.rng.bit_generator.state
-        self._pending = (T, out[1], rng_before, _pool().submit(self.draw, T, out[1]))
+        self._pending = (T, out[1], rng_before,
+                         _pool().submit(_one_thread(self.draw), T, out[1]))
         return out
 
     def wait(self) -> None:
@@ -106,7 +135,7 @@ def share(n: int, work: Callable[[int], Any]) -> list[Any]:
                 return
             results[i] = work(i)
 
-    helper = _pool().submit(run)
+    helper = _pool().submit(_one_thread(run))
     try:
         run()
     finally:  # not started yet (the worker busy): nothing left for it; else wait for it
