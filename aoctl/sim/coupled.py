@@ -216,10 +216,11 @@ def run_coupled_integrator(
     if np.all(gains != 0) and leak_poly.size <= n0 + 2:
         # the integrator's own law A(z) c = g Y gives the measurement without the product
         # u - R M P(z) c (the same number to rounding: no n x n product per frame)
-        Y[lo:hi, :n] = leak_poly[0] * C[new, :n]
+        law = leak_poly[0] * C[new, :n]
         for d in range(1, leak_poly.size):
-            Y[lo:hi, :n] += leak_poly[d] * C[n0 + 1 + lo - d : n0 + 1 + hi - d, :n]
-        Y[lo:hi, :n] /= gains
+            law += leak_poly[d] * C[n0 + 1 + lo - d : n0 + 1 + hi - d, :n]
+        law /= gains
+        Y[lo:hi, :n] = law
         return True
     u = m[lo:hi, :n] + (m[lo:hi, n:] @ A_n.T - p_rest @ RM[:, n:].T if n < nm else 0.0)
     p_n = w0 * C[lo + 1 : hi + 1, :n] + w1 * C[lo:hi, :n]

@@ -377,7 +377,8 @@ class ClosedLoop:
                                           A_n, og, self._coupling, key):
                 return self._run_frames(ctrl, m, C, Y, lo, hi)
             new = slice(n0 + 1 + lo, n0 + 1 + hi)
-            if not np.all(np.isfinite(C[new])) or np.abs(C[new]).max() > DIVERGED_NM:
+            # two passes without temporaries; a NaN fails both comparisons, so it raises too
+            if not (np.min(C[new]) >= -DIVERGED_NM and np.max(C[new]) <= DIVERGED_NM):
                 raise LoopDivergedError(f"DM commands diverged in block frames {lo}..{hi - 1}")
             self.history.measurements.extend(Y[lo:hi])
             self.history.commands.extend(C[new])
