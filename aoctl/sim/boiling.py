@@ -227,6 +227,7 @@ class ScaleBoilingStream:
         self.order = order  # position k holds KL mode order[k] of the points
         self.lam = lam[order] * r0 ** (-5.0 / 3.0)
         self.U = np.ascontiguousarray(U[:, order])
+        self._U32 = self.U.astype(np.float32)  # the phase at the sample frames, float32
         self.WU = np.ascontiguousarray(WU[:, order])
         self.kappa = kappa[order]
         self.tau = np.exp(q * math.log1p(self.TAU_STEP))
@@ -266,6 +267,7 @@ class ScaleBoilingStream:
                 phases[int(j)] = full[:, int(j)].astype(np.float64)
         elif phase_frames is not None and len(phase_frames):
             js = np.asarray(phase_frames, dtype=int)
-            ph = self.U @ beta[:, js].astype(np.float64)
+            # float32 like beta (rounding ~1e-7 relative; half the memory traffic of U)
+            ph = (self._U32 @ bt[js].T).astype(np.float64)
             phases = {int(j): ph[:, k] for k, j in enumerate(js)}
         return values, phases, full
