@@ -93,7 +93,10 @@ def test_prefetched_boiling_is_the_same_field():
 def test_share_is_the_calls_in_order():
     """Every index once, results in index order, the worker's error re-raised."""
     assert share(7, lambda i: i * i) == [i * i for i in range(7)]
+    assert share(4, lambda i: i + 1, order=[3, 1, 0, 2]) == [1, 2, 3, 4]
     assert share(0, lambda i: i) == []
+    with pytest.raises(ValueError, match="permutation"):
+        share(3, lambda i: i, order=[0, 0, 1])
 
     def bad(i):
         if i == 3:

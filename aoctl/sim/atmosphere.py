@@ -369,6 +369,9 @@ class Atmosphere:
                                       frame_rate_hz, np.random.default_rng(rng.integers(2**63)))
         # the worker thread that draws the boiling ahead also takes a share of each block
         self._share_layers = self.uses_worker
+        # the fastest layers (most screen columns per block) first, the boiling last
+        by_speed = sorted(range(len(self.layers)), key=lambda i: -self.layers[i].speed)
+        self._share_order = [*by_speed, len(self.layers)] if self.boiling is not None else by_speed
 
     @property
     def uses_worker(self) -> bool:
@@ -463,7 +466,7 @@ class Atmosphere:
         # with a worker thread they are shared with it (``prefetch.share``); the sums below
         # run in the order of the list
         n_parts = n_layers + (self.boiling is not None)
-        parts = (share(n_parts, one) if self._share_layers
+        parts = (share(n_parts, one, self._share_order) if self._share_layers
                  else [one(i) for i in range(n_parts)])
         for v, part_phases, ph in parts:
             total = v if total is None else total + v

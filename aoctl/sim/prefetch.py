@@ -114,26 +114,30 @@ class BlockPrefetch:
             self._pending[3].result()
 
 
-def share(n: int, work: Callable[[int], Any]) -> list[Any]:
+def share(n: int, work: Callable[[int], Any], order: list[int] | None = None) -> list[Any]:
     """``[work(0), ..., work(n - 1)]``, the calls shared between this thread and the worker.
 
-    Each thread takes the next index nobody has taken until none is left, so the split
-    follows what each can do (the worker may still be drawing a stream's next block: then
-    this thread does all). The calls must be independent of each other (each touches its
-    own state): the results are those of calling them in order, bit for bit.
+    Each thread takes the next index nobody has taken (in ``order``, default 0..n-1: the
+    longest first keeps the last one short) until none is left, so the split follows what
+    each can do (the worker may still be drawing a stream's next block: then this thread
+    does all). The calls must be independent of each other (each touches its own state):
+    the results are those of calling them in order, bit for bit.
     """
     results: list[Any] = [None] * n
+    queue = list(range(n)) if order is None else list(order)
+    if sorted(queue) != list(range(n)):
+        raise ValueError(f"order must be a permutation of 0..{n - 1}, got {order}")
     lock = threading.Lock()
     taken = [0]
 
     def run() -> None:
         while True:
             with lock:
-                i = taken[0]
+                k = taken[0]
                 taken[0] += 1
-            if i >= n:
+            if k >= n:
                 return
-            results[i] = work(i)
+            results[queue[k]] = work(queue[k])
 
     helper = _pool().submit(_one_thread(run))
     try:
