@@ -24,6 +24,7 @@ import numpy as np
 from scipy.stats import t as stats_t
 from threadpoolctl import threadpool_limits
 
+from aoctl.metrics.fgn import fgn
 from aoctl.metrics.intervals import log_ratio, memory_frames, ratio_interval
 from aoctl.plan import load_plan
 from aoctl.science.bootstrap import ratio_intervals
@@ -248,21 +249,6 @@ def studentised(cache: Path = CACHE, emit=print) -> list[dict]:
                 out.append(row)
                 emit(json.dumps(row))
     return out
-
-
-def fgn(n: int, H: float, draws: int, rng: np.random.Generator) -> np.ndarray:
-    """``2 draws`` exact fractional Gaussian noise series of ``n`` unit-variance samples.
-
-    Circulant embedding of the fGn autocovariance (Davies & Harte 1987; its eigenvalues are
-    non-negative for every H, Craigmile 2003); the real and imaginary parts of one complex
-    draw are two independent series.
-    """
-    k = np.arange(n + 1)
-    g = 0.5 * (np.abs(k + 1) ** (2 * H) - 2 * k ** (2 * H) + np.abs(k - 1) ** (2 * H))
-    lam = np.clip(np.fft.fft(np.concatenate([g, g[-2:0:-1]])).real, 0.0, None)
-    w = rng.standard_normal((draws, lam.size)) + 1j * rng.standard_normal((draws, lam.size))
-    z = np.fft.fft(np.sqrt(lam / lam.size) * w, axis=1)
-    return np.concatenate([z.real[:, :n], z.imag[:, :n]])
 
 
 #: Hurst exponents of the fGn check: H = 0.5 is no memory beyond a frame, H -> 1 memory

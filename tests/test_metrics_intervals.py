@@ -16,6 +16,7 @@ import pytest
 from scipy.signal import lfilter
 from scipy.stats import t as stats_t
 
+from aoctl.metrics.fgn import fgn
 from aoctl.metrics.intervals import (
     contrast_variance,
     influence_log_median,
@@ -144,16 +145,6 @@ def test_degenerate_input_gives_no_interval():
     assert ratio_interval(a, a * 0.8, "median")["method"] == "variance-time"
 
 
-def fgn_pairs(n: int, H: float, draws: int, rng: np.random.Generator) -> np.ndarray:
-    """``2 draws`` exact fGn series of ``n`` samples (circulant embedding, Davies & Harte 1987)."""
-    k = np.arange(n + 1)
-    g = 0.5 * (np.abs(k + 1) ** (2 * H) - 2 * k ** (2 * H) + np.abs(k - 1) ** (2 * H))
-    lam = np.clip(np.fft.fft(np.concatenate([g, g[-2:0:-1]])).real, 0.0, None)
-    w = rng.standard_normal((draws, lam.size)) + 1j * rng.standard_normal((draws, lam.size))
-    z = np.fft.fft(np.sqrt(lam / lam.size) * w, axis=1)
-    return np.concatenate([z.real[:, :n], z.imag[:, :n]])
-
-
 def variance_time_coverage_theory(H: float, reps: int = 200_000) -> float:
     """Coverage of the variance-time t3 interval when the quarter-segment statistics are fGn.
 
@@ -192,7 +183,7 @@ def test_variance_time_coverage_on_exact_long_memory_follows_its_theory(H):
     asymptotically its block means (Hermite rank 1).
     """
     theory = variance_time_coverage_theory(H)
-    x = 100.0 + fgn_pairs(1024, H, 500, np.random.default_rng([16, int(H * 100)]))
+    x = 100.0 + fgn(1024, H, 500, np.random.default_rng([16, int(H * 100)]))
     hits = 0
     for pair in x:
         lo, hi = ratio_interval(pair[:512], pair[512:], "median", memory=None)["ci"]
