@@ -215,6 +215,12 @@ def _read(path: Path, doc: str) -> tuple[Arrays | None, str | None]:
     return data, None
 
 
+def _np_load(path: Path) -> Arrays:
+    """Every array of an entry through ``np.load`` (the general reader)."""
+    with np.load(path, allow_pickle=False) as npz:
+        return {name: npz[name] for name in npz.files}
+
+
 def _load_npz(path: Path) -> Arrays:
     """The arrays of an entry (``np.savez``: a zip of uncompressed ``.npy`` members).
 
@@ -232,8 +238,7 @@ def _load_npz(path: Path) -> Arrays:
         infos = zf.infolist()
         for info in infos:
             if info.compress_type != zipfile.ZIP_STORED or not info.filename.endswith(".npy"):
-                with np.load(path, allow_pickle=False) as npz:
-                    return {name: npz[name] for name in npz.files}
+                return _np_load(path)
             fh.seek(info.header_offset)
             local = fh.read(30)
             if len(local) != 30 or local[:4] != b"PK\x03\x04":
@@ -243,8 +248,7 @@ def _load_npz(path: Path) -> Arrays:
             fh.seek(start)
             version = fmt.read_magic(fh)
             if version not in ((1, 0), (2, 0)):
-                with np.load(path, allow_pickle=False) as npz:
-                    return {name: npz[name] for name in npz.files}
+                return _np_load(path)
             read_header = fmt.read_array_header_1_0 if version == (1, 0) else \
                 fmt.read_array_header_2_0
             shape, fortran, dtype = read_header(fh)

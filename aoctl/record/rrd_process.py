@@ -126,6 +126,11 @@ def open_rrd(path: str | Path, run_name: str) -> Any:
     to it (POSIX), else in line (``RerunRecorder``)."""
     if os.name == "posix":
         return ProcessRecorder(path, run_name)
+    return _rerun_recorder(path, run_name)
+
+
+def _rerun_recorder(path: str | Path, run_name: str) -> Any:
+    """The in-process recorder (rerun imported here: this is what the child spares the run)."""
     from aoctl.record.rerun_rec import RerunRecorder, new_recording_id
 
     return RerunRecorder(path, new_recording_id(run_name), run_name)
@@ -138,9 +143,7 @@ def _child(path: str, run_name: str, reply_fd: int) -> int:
     replies = os.fdopen(reply_fd, "wb")
     try:
         try:
-            from aoctl.record.rerun_rec import RerunRecorder, new_recording_id
-
-            recorder = RerunRecorder(path, new_recording_id(run_name), run_name)
+            recorder = _rerun_recorder(path, run_name)
         except Exception as exc:  # noqa: BLE001 - reported to the run, which ends it
             _answer(replies, f"{type(exc).__name__}: {exc}")
             return 1
