@@ -18,10 +18,12 @@ from scipy.stats import t as stats_t
 
 from aoctl.metrics.fgn import fgn
 from aoctl.metrics.intervals import (
+    MEMORY_OVER_TAU,
     contrast_variance,
     influence_log_median,
     memory_frames,
     ratio_interval,
+    variance_time_quantile,
     variance_time_variance,
 )
 from aoctl.plan import load_plan
@@ -145,19 +147,16 @@ def test_degenerate_input_gives_no_interval():
     assert ratio_interval(a, a * 0.8, "median")["method"] == "variance-time"
 
 
-def variance_time_coverage_theory(H: float, reps: int = 200_000) -> float:
-    """Coverage of the variance-time t3 interval when the quarter-segment statistics are fGn.
+def variance_time_coverage_theory(cov: np.ndarray, q: float, reps: int = 200_000) -> float:
+    """Coverage of ``L +- q se`` of the variance-time method on Gaussian quarter statistics.
 
-    The method sees two segments as 8 quarter-block statistics; for block means of fGn
-    these are themselves fGn with the same H (self-similarity), a Gaussian vector with a
-    known 8 x 8 covariance. Monte Carlo of that vector through the method's arithmetic
-    (slope of the log half-mean-square adjacent differences at T/2, T/4 clipped to
-    [-1, 0], weighted intercept, extrapolated to 2 D(T)) gives its coverage exactly.
+    The method sees two segments as 8 quarter-block statistics; when these are a Gaussian
+    vector of covariance ``cov`` (8 x 8), Monte Carlo of that vector through the method's
+    arithmetic (slope of the log half-mean-square adjacent differences at T/2, T/4
+    clipped to [-1, 0], weighted intercept, extrapolated to 2 D(T)) gives its coverage
+    exactly. Written here independently of ``aoctl.metrics.intervals``.
     """
-    k = np.arange(8)
-    g = 0.5 * (np.abs(k + 1) ** (2 * H) - 2 * k ** (2 * H) + np.abs(k - 1) ** (2 * H))
-    y = np.random.default_rng(99).standard_normal((reps, 8)) @ np.linalg.cholesky(
-        g[np.abs(k[:, None] - k[None, :])]).T
+    y = np.random.default_rng(99).standard_normal((reps, 8)) @ np.linalg.cholesky(cov).T
     logs_d, w = [], []
     for blocks in (2, 4):
         b = y.reshape(reps, 2, blocks, -1).mean(axis=3)  # (segment, block)
@@ -169,25 +168,84 @@ def variance_time_coverage_theory(H: float, reps: int = 200_000) -> float:
     intercept = (w[0] * (logs_d[0] - slope * l[0]) + w[1] * (logs_d[1] - slope * l[1])) / sum(w)
     var = 2 * np.exp(intercept + slope * math.log(4.0))
     L = y[:, :4].mean(axis=1) - y[:, 4:].mean(axis=1)
-    return float(np.mean(np.abs(L) <= stats_t.ppf(0.975, 3) * np.sqrt(var)))
+    return float(np.mean(np.abs(L) <= q * np.sqrt(var)))
+
+
+def fgn_quarter_covariance(H: float) -> np.ndarray:
+    """Quarter-block means of fGn are fGn with the same H (self-similarity)."""
+    k = np.arange(8)
+    g = 0.5 * (np.abs(k + 1) ** (2 * H) - 2 * k ** (2 * H) + np.abs(k - 1) ** (2 * H))
+    return g[np.abs(k[:, None] - k[None, :])]
+
+
+def ar1_quarter_covariance(phi: float, a: int) -> np.ndarray:
+    """Covariance of 8 adjacent a-frame block means of a unit-variance AR(1), exactly.
+
+    Blocks k apart: sum over the frame lags h of (a - |h - k a|)_+ phi^|h| / a^2.
+    """
+    h = np.arange(-a, 8 * a + a)
+    rho = phi ** np.abs(h)
+    c = [float(np.sum(np.clip(a - np.abs(h - k * a), 0, None) * rho)) / a**2 for k in range(8)]
+    k = np.arange(8)
+    return np.array(c)[np.abs(k[:, None] - k[None, :])]
+
+
+def ar1_series(n: int, phi: float, draws: int, rng: np.random.Generator) -> np.ndarray:
+    """``draws`` stationary unit-variance AR(1) series of ``n`` frames."""
+    e = rng.standard_normal((draws, n)) * math.sqrt(1 - phi**2)
+    x0 = rng.standard_normal((draws, 1))
+    return lfilter([1.0], [1.0, -phi], e, axis=1, zi=phi * x0)[0]
 
 
 @pytest.mark.parametrize("H", [0.5, 0.9])
-def test_variance_time_coverage_on_exact_long_memory_follows_its_theory(H):
-    """fGn nulls: the median interval covers as the method's exact-law theory says.
+def test_variance_time_estimate_on_exact_long_memory_follows_its_theory(H):
+    """fGn nulls: the code's variance-time standard error behaves as its exact law says.
 
-    The theory (0.98 at H = 0.5: no memory, where clipping the slope at -1 keeps only the
-    over-estimates; 0.94 at H = 0.9) bounds the method's calibration over all memories,
-    docs/statistics.md. 1000 pairs of 512-frame halves: 3 binomial standard deviations
-    (0.013 at 0.98, 0.023 at 0.94), plus 0.01 because block medians of fGn are only
-    asymptotically its block means (Hermite rank 1).
+    Coverage of ``L +- t3(0.975) se`` (a fixed reference critical value: this checks the
+    variance estimate, the next test the critical value). The theory (0.98 at H = 0.5,
+    no memory, where clipping the slope at -1 keeps only the over-estimates; 0.94 at
+    H = 0.9) is docs/statistics.md's fGn table. 1000 pairs of 512-frame halves:
+    3 binomial standard deviations (0.013 at 0.98, 0.023 at 0.94), plus 0.01 because
+    block medians of fGn are only asymptotically its block means (Hermite rank 1).
     """
-    theory = variance_time_coverage_theory(H)
+    q3 = float(stats_t.ppf(0.975, 3))
+    theory = variance_time_coverage_theory(fgn_quarter_covariance(H), q3)
     x = 100.0 + fgn(1024, H, 500, np.random.default_rng([16, int(H * 100)]))
     hits = 0
     for pair in x:
-        lo, hi = ratio_interval(pair[:512], pair[512:], "median", memory=None)["ci"]
-        hits += lo <= 1 <= hi
+        r = ratio_interval(pair[:512], pair[512:], "median", memory=None)
+        hits += abs(math.log(np.median(pair[:512]) / np.median(pair[512:]))) <= q3 * r["se_log"]
     sd = math.sqrt(theory * (1 - theory) / x.shape[0])
     assert abs(hits / x.shape[0] - theory) <= 3 * sd + 0.01, (hits, theory)
     assert 0.92 <= theory <= 0.99
+
+
+@pytest.mark.parametrize("fraction", [0.05, 0.95])
+def test_variance_time_critical_value_covers_under_its_memory_model(fraction):
+    """Segments of ``fraction`` of the memory, AR(1) of correlation time m / 22: 95 %.
+
+    The critical value is the exact law's 95 % point when the memory is 22 correlation
+    times of an exponentially correlated series (aoctl.metrics.intervals). Two checks:
+    (1) this test's own exact law (discrete AR(1) quarter means, another Monte Carlo
+    seed) with the code's critical value covers 0.95 within 0.006 (Monte Carlo sd
+    0.0005, plus the continuous-time model's discretisation), where Student's t with
+    3 dof, the method before, gives 0.87 and 0.98: a wrong critical value fails it;
+    (2) the code on 1500 AR(1) null pairs of 1024-frame halves covers 0.95 within 3
+    binomial sd (0.017) plus 0.01 (block medians, not means); t3 covers 0.87 at 0.05.
+    """
+    T = 1024
+    memory = round(T / fraction)
+    phi = math.exp(-MEMORY_OVER_TAU / memory)
+    cov = ar1_quarter_covariance(phi, T // 4)
+    q = variance_time_quantile(T, memory)
+    assert abs(variance_time_coverage_theory(cov, q) - 0.95) <= 0.006
+    assert abs(variance_time_coverage_theory(cov, float(stats_t.ppf(0.975, 3))) - 0.95) > 0.02
+    x = 100.0 + ar1_series(2 * T, phi, 1500, np.random.default_rng([16, round(fraction * 100)]))
+    hits = 0
+    for pair in x:
+        r = ratio_interval(pair[:T], pair[T:], "median", memory=memory)
+        assert r["method"] == "variance-time"
+        assert stats_t.ppf(0.975, r["dof"]) == pytest.approx(q)
+        hits += r["ci"][0] <= 1 <= r["ci"][1]
+    sd = math.sqrt(0.95 * 0.05 / x.shape[0])
+    assert abs(hits / x.shape[0] - 0.95) <= 3 * sd + 0.01, hits

@@ -177,9 +177,10 @@ def test_keck_style_ratios_have_intervals_that_say_their_method(
     r_median, tol, r_std, tol_std = _ratio_tolerance((100, 10), (80, 5), N // 2)
     lo, hi = sw["cm_median_ratio_ci"]
     # tol is 5 iid sigmas. Kernel: no wider than ~8 of them (t3, a good se estimate).
-    # Variance-time: 2 x 3.18 x se with se from ~4 independent differences, at most
-    # sqrt(chi2_4(0.999) / 4) = 2.15 iid sigmas: no wider than 14 sigmas.
-    assert lo < r_median < hi and hi - lo < (8 if method == "kernel" else 14) * tol / 5
+    # Variance-time, no finite memory: 2 x 4.79 (its critical value as T / memory -> 0)
+    # x se with se from ~4 independent differences, at most sqrt(chi2_4(0.999) / 4) =
+    # 2.15 iid sigmas: no wider than 21 sigmas.
+    assert lo < r_median < hi and hi - lo < (8 if method == "kernel" else 21) * tol / 5
     lo, hi = sw["cm_std_ratio_ci"]
     assert lo < r_std < hi
 

@@ -37,22 +37,28 @@ adjacent blocks of ``l`` frames inside each segment, ``D`` at ``l = T/2`` and ``
 (``T`` the shorter segment) fixes
 ``log D = a + b log l`` (``b`` clipped to [-1, 0]: from no memory to no averaging at
 all), extrapolated to ``Var(L) = 2 D(T)`` (the aggregated-variance method of long-memory
-statistics, Beran 1994, Sec. 4.4). It rests on 8 block differences, so about 4
-independent ones: Student's t with 3 degrees of freedom. On exact long memory
-(fractional Gaussian noise) that interval covers 98 % with no memory and 93 % at
-H = 0.95: too few block differences to measure the slope at the segment's scale.
-docs/statistics.md measures the coverage of both on the simulator's null comparisons and
-a comparison of known ratio.
+statistics, Beran 1994, Sec. 4.4). It rests on 8 block differences, too few to measure
+the slope at the segment's own scale, so its calibration depends on how much memory is
+left there, which the plan gives: ``T / m``. The critical value is the 95 % point of
+``|L| / se`` in the method's exact law when the 8 quarter-segment statistics are block
+means of an exponentially correlated (Ornstein-Uhlenbeck) series with correlation time
+``tau = m / MEMORY_OVER_TAU`` (:func:`variance_time_quantile`; a studentised, bootstrap-t
+critical value from a model whose one time scale is the plan's, Hall 1992, Sec. 3.10):
+2.36 with no memory left (``T >> m``), 4.79 with all of it (``T << m``, or no finite
+memory). ``dof`` reports the Student-t degrees of freedom with that critical value.
+docs/statistics.md measures the coverage of both methods on the simulator's null
+comparisons and a comparison of known ratio, with held-out seeds.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
-from scipy import stats
+from scipy import optimize, stats
 
 #: What summary.json says made an RMS ratio's interval, per method.
 METHODS = {
@@ -60,8 +66,9 @@ METHODS = {
               "t with 1.5 N/M dof; segments longer than the memory: 2 D / v_min for "
               "medians, 4 D / v_min for stds); docs/statistics.md",
     "variance-time": "variance-time extrapolation of adjacent-block log median / std "
-                     "differences (blocks T/2, T/4; t with 3 dof; segments shorter than "
-                     "the memory: 2 D / v_min for medians, 4 D / v_min for stds); "
+                     "differences (blocks T/2, T/4; critical value of the method's exact law "
+                     "under exponential correlation of time memory / 22; segments shorter "
+                     "than the memory: 2 D / v_min for medians, 4 D / v_min for stds); "
                      "docs/statistics.md",
 }
 METHOD = ("kernel variance when the segments are longer than the turbulence's memory "
@@ -70,8 +77,14 @@ METHOD = ("kernel variance when the segments are longer than the turbulence's me
 #: Memory of the residual RMS's median and std in pupil crossing times of the slowest
 #: layer: where their variance-time relations level off (docs/statistics.md).
 MEMORY_CROSSINGS = {"median": 2.0, "std": 4.0}
-#: Degrees of freedom of the variance-time interval (8 block differences, ~4 independent).
-VARIANCE_TIME_DOF = 3.0
+#: The memory in correlation times of the exponential model behind the variance-time
+#: critical value: its l D(l) reaches 1 - 1.5 / 22 = 93 % of its plateau at l = m (the
+#: median's variance-time row: 94 % at its memory, 3 s). Chosen on the coverage study's
+#: first seeds, confirmed on held-out ones (docs/statistics.md, "How the rule was chosen").
+MEMORY_OVER_TAU = 22.0
+#: Draws of the exact-law Monte Carlo behind :func:`variance_time_quantile` (fixed seed;
+#: the 95 % point's Monte Carlo error is about 0.5 %).
+LAW_DRAWS = 200_000
 #: Frames below which a segment gets no interval (4 blocks of at least 8 frames).
 MIN_FRAMES = 32
 
@@ -131,6 +144,72 @@ def variance_time_variance(ref: np.ndarray, seg: np.ndarray, stat: str = "std") 
     slope = float(np.clip((d[1] - d[0]) / (l[1] - l[0]), -1.0, 0.0))
     intercept = float(np.sum(w * (d - slope * l)) / w.sum())
     return 2.0 * math.exp(intercept + slope * math.log(T))
+
+
+def _ou_quarter_covariance(x: float) -> np.ndarray:
+    """Covariance of the 8 quarter-segment means of a unit Ornstein-Uhlenbeck series.
+
+    ``x = T / tau``: quarters of ``a = x / 4`` correlation times; a block mean has variance
+    ``(2 / a) (1 - (1 - e^-a) / a)`` and blocks ``k >= 1`` apart covariance
+    ``((1 - e^-a) / a)^2 e^-(k-1) a`` (continuous time).
+    """
+    a = x / 4.0
+    e = -math.expm1(-a)
+    k = np.arange(8)
+    c = np.where(k == 0, 2.0 / a * (1.0 - e / a),
+                 (e / a) ** 2 * np.exp(-(np.maximum(k, 1) - 1) * a))
+    return c[np.abs(k[:, None] - k[None, :])]
+
+
+def variance_time_law(quarters: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The variance-time method on quarter-segment statistics: (L, its variance estimate).
+
+    ``quarters`` is (draws, 8): 4 quarters of the reference, then 4 of the segment. The
+    arithmetic of :func:`variance_time_variance` with T = 4 quarters.
+    """
+    draws = quarters.shape[0]
+    logs_d, weights = [], []
+    for blocks in (2, 4):
+        b = quarters.reshape(draws, 2, blocks, -1).mean(axis=3)
+        d = np.diff(b, axis=2).reshape(draws, -1)
+        logs_d.append(np.log(np.maximum(np.mean(d**2, axis=1) / 2.0, 1e-300)))
+        weights.append(d.shape[1])
+    l0, l1 = math.log(2.0), 0.0  # T/2 and T/4 in quarters
+    slope = np.clip((logs_d[1] - logs_d[0]) / (l1 - l0), -1.0, 0.0)
+    intercept = (weights[0] * (logs_d[0] - slope * l0)
+                 + weights[1] * (logs_d[1] - slope * l1)) / sum(weights)
+    var = 2.0 * np.exp(intercept + slope * math.log(4.0))
+    return quarters[:, :4].mean(axis=1) - quarters[:, 4:].mean(axis=1), var
+
+
+@lru_cache(maxsize=256)
+def _quantile(x: float, level: float) -> float:
+    cov = _ou_quarter_covariance(max(x, 1e-3))  # below 1e-3 the law no longer changes
+    lam, vec = np.linalg.eigh(cov)
+    rng = np.random.default_rng(20210727)
+    y = (rng.standard_normal((LAW_DRAWS, 8)) * np.sqrt(np.clip(lam, 0.0, None))) @ vec.T
+    L, var = variance_time_law(y)
+    return float(np.quantile(np.abs(L) / np.sqrt(var), level))
+
+
+def variance_time_quantile(T: int, memory: int | None, level: float = 0.95) -> float:
+    """Critical value of the variance-time interval for a segment of ``T`` frames.
+
+    The ``level`` point of ``|L| / se`` when the quarter-segment statistics are block
+    means of an exponentially correlated series of correlation time
+    ``memory / MEMORY_OVER_TAU`` (Monte Carlo of the method's exact law, fixed seed);
+    ``memory=None`` (no finite memory) is the limit ``T / tau -> 0``.
+    """
+    x = 0.0 if memory is None else MEMORY_OVER_TAU * T / memory
+    return _quantile(float(f"{x:.3g}"), float(level))
+
+
+def equivalent_dof(q: float, level: float = 0.95) -> float:
+    """Degrees of freedom of the Student t whose ``level`` two-sided point is ``q``."""
+    p = 0.5 + level / 2.0
+    if q <= stats.norm.ppf(p):
+        return math.inf
+    return float(optimize.brentq(lambda nu: stats.t.ppf(p, nu) - q, 0.05, 1e7))
 
 
 _BLOCK_STAT = {
@@ -196,8 +275,12 @@ def ratio_interval(ref: np.ndarray, seg: np.ndarray, stat: str = "median",
         var, dof = max(contrast_variance(u_ref, u_seg, M), 0.0), 1.5 * (ref.size + seg.size) / M
     else:
         method, M = "variance-time", None
-        var, dof = variance_time_variance(ref, seg, stat), VARIANCE_TIME_DOF
-    q = float(stats.t.ppf(0.5 + level / 2.0, dof))
+        var = variance_time_variance(ref, seg, stat)
+    if method == "kernel":
+        q = float(stats.t.ppf(0.5 + level / 2.0, dof))
+    else:
+        q = variance_time_quantile(T, memory, level)
+        dof = equivalent_dof(q, level)
     se = math.sqrt(var)
     return {"ci": [math.exp(L - q * se), math.exp(L + q * se)], "se_log": se, "dof": dof,
             "bandwidth": M, "method": method}
@@ -205,13 +288,17 @@ def ratio_interval(ref: np.ndarray, seg: np.ndarray, stat: str = "median",
 
 __all__ = [
     "MEMORY_CROSSINGS",
+    "MEMORY_OVER_TAU",
     "METHOD",
     "METHODS",
     "contrast_variance",
+    "equivalent_dof",
     "influence_log_median",
     "influence_log_std",
     "log_ratio",
     "memory_frames",
     "ratio_interval",
+    "variance_time_law",
+    "variance_time_quantile",
     "variance_time_variance",
 ]
