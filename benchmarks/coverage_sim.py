@@ -79,7 +79,12 @@ def run_case(system, plan, index: int, seed: int, night_time_s: float = 0.0):
 #: 5 s comparisons, the 120 s runs the 60 s ones; the long runs the switch's true ratio.
 JOBS = (("null", 10.0, 200), ("switch", 10.0, 200), ("null_seeing", 10.0, 200),
         ("long_g04", 300.0, 2), ("long_g03", 300.0, 2), ("null", 120.0, 175),
-        ("switch", 120.0, 50), ("null_seeing", 120.0, 175))
+        ("switch", 120.0, 200), ("null_seeing", 120.0, 175))
+#: The held-out seeds of issue 16d (docs/statistics.md): the 10 s runs again, on seeds
+#: offset by ``HELDOUT_OFFSET`` (2100-2299, 2300-2499 for the seeing log), simulated
+#: after the variance-time critical value was fixed.
+HELDOUT_JOBS = tuple(j for j in JOBS if j[1] == 10.0)
+HELDOUT_OFFSET = 2000
 
 
 #: Seconds between rewrites of a case's cache file: a 120 s case holds 2.2 MB per seed, and
@@ -94,8 +99,11 @@ def _save(path: Path, arrays: dict) -> None:
     tmp.replace(path)
 
 
-def simulate(cache: Path, jobs=JOBS, log=print) -> None:
-    """Fill ``cache`` (an .npz per case and length) with realisations; resumes if present."""
+def simulate(cache: Path, jobs=JOBS, log=print, seed_offset: int = 0) -> None:
+    """Fill ``cache`` (an .npz per case and length) with realisations; resumes if present.
+
+    ``seed_offset`` shifts every case's seeds (held-out seeds: ``HELDOUT_OFFSET``).
+    """
     cache.mkdir(parents=True, exist_ok=True)
     plan0, _ = load("null", 10.0)
     t0 = time.perf_counter()
@@ -109,7 +117,8 @@ def simulate(cache: Path, jobs=JOBS, log=print) -> None:
             plan, index = load(case, dur)
             saved, dirty = time.perf_counter(), False
             for k in range(count):
-                seed = {"long_g04": 1000, "long_g03": 1000, "null_seeing": 300}.get(case, 100) + k
+                seed = ({"long_g04": 1000, "long_g03": 1000, "null_seeing": 300}.get(case, 100)
+                        + seed_offset + k)
                 if f"wfs_rms_nm_{seed}" in done:
                     continue
                 night = 0.0
@@ -137,5 +146,10 @@ if __name__ == "__main__":
 
     p = argparse.ArgumentParser()
     p.add_argument("--cache", type=Path, default=ROOT / "benchmarks" / "coverage-cache")
+    p.add_argument("--heldout", action="store_true",
+                   help=f"the held-out jobs (10 s runs, seeds + {HELDOUT_OFFSET}) only")
     a = p.parse_args()
-    simulate(a.cache)
+    if a.heldout:
+        simulate(a.cache, HELDOUT_JOBS, seed_offset=HELDOUT_OFFSET)
+    else:
+        simulate(a.cache)

@@ -2,6 +2,7 @@
 
     python benchmarks/run.py coverage            # simulate (cached, resumable) and analyse
     python benchmarks/interval_coverage.py --analyse  # analyse the cache only
+    python benchmarks/run.py coverage --heldout benchmarks/coverage-heldout  # and held-out seeds
 
 For every case of ``coverage_sim.py`` and comparison length (1 s, 5 s, 60 s) the median
 and std ratios (every mode and Keck-style) of the frames just before and just after the
@@ -25,12 +26,20 @@ from scipy.stats import t as stats_t
 from threadpoolctl import threadpool_limits
 
 from aoctl.metrics.fgn import fgn
-from aoctl.metrics.intervals import log_ratio, memory_frames, ratio_interval
+from aoctl.metrics.intervals import (
+    MEMORY_OVER_TAU,
+    log_ratio,
+    memory_frames,
+    ratio_interval,
+    variance_time_quantile,
+)
+from aoctl.metrics.intervals import METHODS as RULE_METHODS
 from aoctl.plan import load_plan
 from aoctl.science.bootstrap import ratio_intervals
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / "benchmarks" / "coverage-cache"
+HELDOUT = ROOT / "benchmarks" / "coverage-heldout"
 FIGURE = ROOT / "docs" / "statistics-figures" / "coverage.png"
 RATE = 1000.0  # frames/s of the bench plan
 #: (case, dataset length [s] of the cache file, comparison length [s]). The method's
@@ -48,6 +57,8 @@ SERIES = {"every mode": "wfs_rms_nm", "Keck": "wfs_rms_cm_nm"}
 #: (the 10 s runs' "kernel" / "variance-time" rows are what the rule was chosen on).
 METHODS = ("old", "new", "kernel", "variance-time")
 OLD_BOOT = 200  # resamples of the old method (the runner used 500; percentiles barely move)
+#: What a stored cell analysis was made with: a changed method recomputes it.
+FINGERPRINT = {"memory": MEMORY, "methods": RULE_METHODS, "memory_over_tau": MEMORY_OVER_TAU}
 
 
 def load(cache: Path, case: str, dur: float) -> dict[int, dict[str, np.ndarray]]:
@@ -90,13 +101,15 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return c - h, c + h
 
 
-def analyse(cache: Path = CACHE, emit=print, figure: Path | None = FIGURE) -> list[dict]:
+def analyse(cache: Path = CACHE, emit=print, figure: Path | None = FIGURE,
+            truth_cache: Path | None = None) -> list[dict]:
     """Coverage per cell, series, statistic and method; also the figure.
 
     A cell's rows are kept in ``cache/analysis_<case>_<run>s_<length>s.json`` and reused
-    while the cell's seeds and the memories of the rule are the same.
+    while the cell's seeds and the rule (memories, methods: ``FINGERPRINT``) are the
+    same. The switch's true ratios come from ``truth_cache`` (default: ``cache``).
     """
-    truth = truths(cache)
+    truth = truths(truth_cache or cache)
     results, examples = [], {}
     for case, dur, T_s in CELLS:
         runs = load(cache, case, dur)
@@ -105,7 +118,7 @@ def analyse(cache: Path = CACHE, emit=print, figure: Path | None = FIGURE) -> li
         stored = cache / f"analysis_{case}_{dur:g}s_{T_s:g}s.json"
         if stored.is_file():
             kept = json.loads(stored.read_text())
-            if kept["seeds"] == sorted(runs) and kept.get("memory") == MEMORY:
+            if kept["seeds"] == sorted(runs) and kept.get("rule") == FINGERPRINT:
                 results += kept["rows"]
                 examples |= {int(k): v for k, v in kept["examples"].items()}
                 for row in kept["rows"]:
@@ -145,12 +158,47 @@ def analyse(cache: Path = CACHE, emit=print, figure: Path | None = FIGURE) -> li
                 results.append(row)
                 emit(json.dumps(row))
         new_examples = {k: v for k, v in examples.items() if k not in first_examples}
-        stored.write_text(json.dumps({"seeds": sorted(runs), "memory": MEMORY,
+        stored.write_text(json.dumps({"seeds": sorted(runs), "rule": FINGERPRINT,
                                       "rows": results[first:],
                                       "examples": new_examples}))
     if figure is not None and results:
         plot(results, examples, figure)
     return results
+
+
+def pooled(a: list[dict], b: list[dict]) -> list[dict]:
+    """The rows of two analyses (e.g. the cache and the held-out seeds) with seeds summed."""
+    other = {(r["case"], r["run_s"], r["length_s"], r["series"], r["ratio"], r["method"]): r
+             for r in b}
+    out = []
+    for r in a:
+        o = other.get((r["case"], r["run_s"], r["length_s"], r["series"], r["ratio"],
+                       r["method"]))
+        if o is None:
+            continue
+        k, n = r["covered"] + o["covered"], r["seeds"] + o["seeds"]
+        lo, hi = wilson(k, n)
+        out.append({**r, "seeds": n, "covered": k, "coverage": round(k / n, 3),
+                    "coverage_wilson95": [round(lo, 3), round(hi, 3)],
+                    "median_log_width": None})
+    return out
+
+
+def critical_values(emit=print) -> list[dict]:
+    """The variance-time critical value at each cell's T / memory (t3 was 3.18)."""
+    rows = []
+    for T_s in sorted({c[2] for c in CELLS}):
+        T = int(T_s * RATE)
+        for stat, m in MEMORY.items():
+            if m <= T:
+                continue
+            row = {"name": "critical_value", "length_s": T_s, "ratio": stat,
+                   "T_over_memory": round(T / m, 3),
+                   "T_over_tau": round(MEMORY_OVER_TAU * T / m, 2),
+                   "q95": round(variance_time_quantile(T, m), 3)}
+            rows.append(row)
+            emit(json.dumps(row))
+    return rows
 
 
 def _cells(results: list[dict]) -> list[tuple[str, float, float]]:
@@ -214,15 +262,16 @@ def variance_time(cache: Path = CACHE, emit=print) -> list[dict]:
     return out
 
 
-def studentised(cache: Path = CACHE, emit=print) -> list[dict]:
+def studentised(cache: Path = CACHE, emit=print, truth_cache: Path | None = None) -> list[dict]:
     """Per cell: how the kernel's and the variance-time method's standard errors fit the spread.
 
     For each cell, series and statistic, over its seeds: ``var_ratio``, the mean squared
     standard error of the log ratio over the mean squared error of the log ratio itself
     (1 for an unbiased variance), and ``q95``, the 95 % point of |error| / se, to set
-    against Student's t with 3 dof (3.18) and against :func:`fgn_calibration`'s rows.
+    against the variance-time critical value (:func:`critical_values`; Student's t with
+    3 dof, 3.18, before issue 16d) and against :func:`fgn_calibration`'s rows.
     """
-    truth = truths(cache)
+    truth = truths(truth_cache or cache)
     out = []
     for case, dur, T_s in CELLS:
         runs = load(cache, case, dur)
@@ -261,10 +310,12 @@ def fgn_calibration(emit=print, T: int = 1024, draws: int = 1000) -> list[dict]:
 
     Two adjacent ``T``-frame halves of ``100 + fGn(H)`` (true ratio 1), ``2 draws`` pairs
     per H, through :func:`ratio_interval` with no memory (the variance-time method, as a
-    segment shorter than its memory gets). Fractional Gaussian noise is self-similar: the
-    variance-time relation of its block means (and so, asymptotically, of block medians:
-    Hermite rank 1) is exactly the power law the method extrapolates, so the median rows
-    measure the method's own calibration as a function of the memory (H) alone. The
+    segment shorter than its memory gets), its standard error with Student's t3 as the
+    critical value (the method before issue 16d: this measures the variance estimate).
+    Fractional Gaussian noise is self-similar: the variance-time relation of its block
+    means (and so, asymptotically, of block medians: Hermite rank 1) is exactly the power
+    law the method extrapolates, so the median rows measure the method's own calibration
+    as a function of the memory (H) alone. The
     squared deviations behind the std have Hermite rank 2: memory 2 H - 1 for H > 3/4
     and none below (Taqqu 1975), so the std rows see less memory at the same H. Also
     ``var_ratio``, mean estimated variance of the log ratio over its variance across the
@@ -339,22 +390,41 @@ def plot(results: list[dict], examples: dict, path: Path) -> None:
 
 
 def bench_coverage(args) -> None:
-    """Simulate (resumable cache) and analyse; prints the run times."""
-    from coverage_sim import simulate
+    """Simulate (resumable caches) and analyse; prints the run times.
+
+    With ``args.heldout`` (a folder) also the held-out seeds of ``coverage_sim.HELDOUT_JOBS``:
+    their tables alone, then pooled with the cache's.
+    """
+    from coverage_sim import HELDOUT_JOBS, HELDOUT_OFFSET, simulate
 
     cache = Path(getattr(args, "cache", None) or CACHE)
+    heldout = getattr(args, "heldout", None)
+
+    def log(m):
+        print(json.dumps({"name": "coverage_sim", "log": m}), flush=True)
+
     t0 = time.perf_counter()
     with threadpool_limits(1):
         if not getattr(args, "analyse", False):
-            simulate(cache, log=lambda m: print(json.dumps({"name": "coverage_sim", "log": m}),
-                                                flush=True))
+            simulate(cache, log=log)
+            if heldout:
+                simulate(Path(heldout), HELDOUT_JOBS, log=log, seed_offset=HELDOUT_OFFSET)
         t1 = time.perf_counter()
         variance_time(cache)
         fgn_calibration()
+        critical_values()
         studentised(cache)
         results = analyse(cache)
+        if heldout:
+            studentised(Path(heldout), truth_cache=cache)
+            held = analyse(Path(heldout), figure=None, truth_cache=cache)
     print(markdown(results), flush=True)
     print(markdown(results, ("kernel", "variance-time")), flush=True)
+    if heldout:
+        print("held-out seeds:\n" + markdown(held), flush=True)
+        both = pooled(results, held)
+        print("cache and held-out seeds:\n" + markdown(both), flush=True)
+        print(markdown(both, ("kernel", "variance-time")), flush=True)
     t2 = time.perf_counter()
     print(json.dumps({"name": "coverage_time", "simulate_s": round(t1 - t0, 1),
                       "analyse_s": round(t2 - t1, 1)}), flush=True)
@@ -368,4 +438,6 @@ if __name__ == "__main__":
     p = argparse.ArgumentParser()
     p.add_argument("--cache", type=Path, default=CACHE)
     p.add_argument("--analyse", action="store_true", help="analyse the cache only")
+    p.add_argument("--heldout", type=Path, default=None,
+                   help=f"also the held-out seeds, in this folder (e.g. {HELDOUT})")
     bench_coverage(p.parse_args())

@@ -218,6 +218,8 @@ def main() -> None:
     p.add_argument("--cache", type=Path, default=None,
                    help="coverage: cache folder (default benchmarks/coverage-cache)")
     p.add_argument("--analyse", action="store_true", help="coverage: analyse the cache only")
+    p.add_argument("--heldout", type=Path, default=None,
+                   help="coverage: also the held-out seeds (issue 16d), in this folder")
     args = p.parse_args()
     print(json.dumps({"machine": platform.machine(), "cpus": os.cpu_count(),
                       "python": platform.python_version(), "numpy": np.__version__}), flush=True)
