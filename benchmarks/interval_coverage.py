@@ -58,7 +58,8 @@ SERIES = {"every mode": "wfs_rms_nm", "Keck": "wfs_rms_cm_nm"}
 METHODS = ("old", "new", "kernel", "variance-time")
 OLD_BOOT = 200  # resamples of the old method (the runner used 500; percentiles barely move)
 #: What a stored cell analysis was made with: a changed method recomputes it.
-FINGERPRINT = {"memory": MEMORY, "methods": RULE_METHODS, "memory_over_tau": MEMORY_OVER_TAU}
+FINGERPRINT = {"memory": MEMORY, "methods": RULE_METHODS, "memory_over_tau": MEMORY_OVER_TAU,
+               "variance-time alone": "critical value at the cell's T / memory"}
 
 
 def load(cache: Path, case: str, dur: float) -> dict[int, dict[str, np.ndarray]]:
@@ -107,7 +108,11 @@ def analyse(cache: Path = CACHE, emit=print, figure: Path | None = FIGURE,
 
     A cell's rows are kept in ``cache/analysis_<case>_<run>s_<length>s.json`` and reused
     while the cell's seeds and the rule (memories, methods: ``FINGERPRINT``) are the
-    same. The switch's true ratios come from ``truth_cache`` (default: ``cache``).
+    same; when only the rule changed, the old bootstrap's rows (most of the time) are
+    reused and the rest recomputed. The switch's true ratios come from ``truth_cache``
+    (default: ``cache``). The branches alone: the kernel at every length (``memory=0``),
+    the variance-time method at every length with its critical value at the cell's
+    T / memory.
     """
     truth = truths(truth_cache or cache)
     results, examples = [], {}
@@ -116,6 +121,7 @@ def analyse(cache: Path = CACHE, emit=print, figure: Path | None = FIGURE,
         if not runs or (case == "switch" and not truth):
             continue
         stored = cache / f"analysis_{case}_{dur:g}s_{T_s:g}s.json"
+        old_rows, old_examples = {}, {}
         if stored.is_file():
             kept = json.loads(stored.read_text())
             if kept["seeds"] == sorted(runs) and kept.get("rule") == FINGERPRINT:
@@ -124,6 +130,10 @@ def analyse(cache: Path = CACHE, emit=print, figure: Path | None = FIGURE,
                 for row in kept["rows"]:
                     emit(json.dumps(row))
                 continue
+            if kept["seeds"] == sorted(runs):  # the old method does not depend on the rule
+                old_rows = {(r["series"], r["ratio"]): r for r in kept["rows"]
+                            if r["method"] == "old"}
+                old_examples = {int(k): v for k, v in kept["examples"].items()}
         first, first_examples = len(results), dict(examples)
         rng = np.random.default_rng([20210727, int(T_s), len(case), int(dur)])
         T = int(T_s * RATE)
@@ -132,20 +142,31 @@ def analyse(cache: Path = CACHE, emit=print, figure: Path | None = FIGURE,
             widths: dict[tuple[str, str], list[float]] = {k: [] for k in hits}
             for seed, run in runs.items():
                 a, b = halves(run, key, T)
-                old = ratio_intervals(a, b, rng, n_boot=OLD_BOOT)
+                old = None if old_rows else ratio_intervals(a, b, rng, n_boot=OLD_BOOT)
                 for stat in ("median", "std"):
                     target = truth[(key, stat)] if case == "switch" else 1.0
                     new = ratio_interval(a, b, stat, memory=MEMORY[stat])["ci"]
-                    forced = {m: ratio_interval(a, b, stat, memory=mem)["ci"]
-                              for m, mem in (("kernel", 0), ("variance-time", None))}
-                    for name, ci in (("old", old[f"{stat}_ratio_ci"]), ("new", new),
-                                     *forced.items()):
+                    L = log_ratio(a, b, stat)
+                    q = variance_time_quantile(T, MEMORY[stat])
+                    se = ratio_interval(a, b, stat, memory=None)["se_log"]
+                    forced = {"kernel": ratio_interval(a, b, stat, memory=0)["ci"],
+                              "variance-time": [math.exp(L - q * se), math.exp(L + q * se)]}
+                    named = [("new", new), *forced.items()]
+                    if old is not None:
+                        named.append(("old", old[f"{stat}_ratio_ci"]))
+                    for name, ci in named:
                         hits[(stat, name)] += bool(ci[0] <= target <= ci[1])
                         widths[(stat, name)].append(math.log(ci[1] / ci[0]))
                     if (case, dur, T_s, label, stat) == ("null", 10.0, 1.0, "Keck", "median"):
-                        examples[seed] = (math.exp(log_ratio(a, b, stat)),
-                                          old[f"{stat}_ratio_ci"], new)
+                        old_ci = (old[f"{stat}_ratio_ci"] if old is not None
+                                  else old_examples[seed][1])
+                        examples[seed] = (math.exp(L), old_ci, new)
             for (stat, name), k in hits.items():
+                if name == "old" and old_rows:
+                    row = old_rows[(label, stat)]
+                    results.append(row)
+                    emit(json.dumps(row))
+                    continue
                 n = len(runs)
                 lo, hi = wilson(k, n)
                 target = truth[(key, stat)] if case == "switch" else 1.0
@@ -269,7 +290,9 @@ def studentised(cache: Path = CACHE, emit=print, truth_cache: Path | None = None
     standard error of the log ratio over the mean squared error of the log ratio itself
     (1 for an unbiased variance), and ``q95``, the 95 % point of |error| / se, to set
     against the variance-time critical value (:func:`critical_values`; Student's t with
-    3 dof, 3.18, before issue 16d) and against :func:`fgn_calibration`'s rows.
+    3 dof, 3.18, before issue 16d) and against :func:`fgn_calibration`'s rows; and the
+    variance-time method's covered seeds with t3 (``covered_t3``) and, in the cells where
+    the rule uses it, with its critical value (``covered``).
     """
     truth = truths(truth_cache or cache)
     out = []
@@ -295,6 +318,11 @@ def studentised(cache: Path = CACHE, emit=print, truth_cache: Path | None = None
                     v = np.array(v)
                     row[m] = {"var_ratio": round(float(np.mean(v**2) / np.mean(e**2)), 2),
                               "q95": round(float(np.quantile(e / v, 0.95)), 2)}
+                vt = np.array(se["variance-time"])
+                row["variance-time"]["covered_t3"] = int(np.sum(e <= stats_t.ppf(0.975, 3) * vt))
+                if MEMORY[stat] > T:  # the rule's variance-time cells: before / after 16d
+                    row["variance-time"]["covered"] = int(np.sum(
+                        e <= variance_time_quantile(T, MEMORY[stat]) * vt))
                 out.append(row)
                 emit(json.dumps(row))
     return out

@@ -2,7 +2,7 @@
 
     python benchmarks/run.py            # all benchmarks
     python benchmarks/run.py sim        # one of them
-    python benchmarks/run.py coverage   # the interval coverage study (by name only; ~2 h
+    python benchmarks/run.py coverage   # the interval coverage study (by name only; ~2.5 h
                                         # from an empty cache)
 
 Each line is {"name", "value", "unit", "baseline", "ratio", ...}; ``ratio`` is value over

@@ -229,7 +229,7 @@ def test_variance_time_critical_value_covers_under_its_memory_model(fraction):
     (1) this test's own exact law (discrete AR(1) quarter means, another Monte Carlo
     seed) with the code's critical value covers 0.95 within 0.006 (Monte Carlo sd
     0.0005, plus the continuous-time model's discretisation), where Student's t with
-    3 dof, the method before, gives 0.87 and 0.98: a wrong critical value fails it;
+    3 dof, the method before, gives 0.87 and 0.97: a wrong critical value fails it;
     (2) the code on 1500 AR(1) null pairs of 1024-frame halves covers 0.95 within 3
     binomial sd (0.017) plus 0.01 (block medians, not means); t3 covers 0.87 at 0.05.
     """

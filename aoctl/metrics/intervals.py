@@ -43,11 +43,11 @@ left there, which the plan gives: ``T / m``. The critical value is the 95 % poin
 ``|L| / se`` in the method's exact law when the 8 quarter-segment statistics are block
 means of an exponentially correlated (Ornstein-Uhlenbeck) series with correlation time
 ``tau = m / MEMORY_OVER_TAU`` (:func:`variance_time_quantile`; a studentised, bootstrap-t
-critical value from a model whose one time scale is the plan's, Hall 1992, Sec. 3.10):
-2.36 with no memory left (``T >> m``), 4.79 with all of it (``T << m``, or no finite
-memory). ``dof`` reports the Student-t degrees of freedom with that critical value.
-docs/statistics.md measures the coverage of both methods on the simulator's null
-comparisons and a comparison of known ratio, with held-out seeds.
+critical value from a model whose one time scale is the plan's, Hall 1992;
+Uhlenbeck & Ornstein 1930): 2.36 with no memory left (``T >> m``), 4.79 with all of it
+(``T << m``, or no finite memory). ``dof`` reports the Student-t degrees of freedom with
+that critical value. docs/statistics.md measures the coverage of both methods on the
+simulator's null comparisons and a comparison of known ratio, with held-out seeds.
 """
 
 from __future__ import annotations
