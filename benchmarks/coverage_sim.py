@@ -85,6 +85,16 @@ JOBS = (("null", 10.0, 200), ("switch", 10.0, 200), ("null_seeing", 10.0, 200),
 #: after the variance-time critical value was fixed.
 HELDOUT_JOBS = tuple(j for j in JOBS if j[1] == 10.0)
 HELDOUT_OFFSET = 2000
+#: Held-out 120 s null runs for the 60 s comparisons (the kernel), seeds 3100-3199: the
+#: null's 60 s cells had covered 97.4 % pooled on seeds 100-274 (docs/statistics.md).
+HELDOUT_LONG_JOBS = (("null", 120.0, 100),)
+HELDOUT_LONG_OFFSET = 3000
+
+
+def simulate_heldout(cache: Path, log=print) -> None:
+    """Fill ``cache`` with every held-out job (10 s runs, then the 120 s null runs)."""
+    simulate(cache, HELDOUT_JOBS, log=log, seed_offset=HELDOUT_OFFSET)
+    simulate(cache, HELDOUT_LONG_JOBS, log=log, seed_offset=HELDOUT_LONG_OFFSET)
 
 
 #: Seconds between rewrites of a case's cache file: a 120 s case holds 2.2 MB per seed, and
@@ -147,9 +157,9 @@ if __name__ == "__main__":
     p = argparse.ArgumentParser()
     p.add_argument("--cache", type=Path, default=ROOT / "benchmarks" / "coverage-cache")
     p.add_argument("--heldout", action="store_true",
-                   help=f"the held-out jobs (10 s runs, seeds + {HELDOUT_OFFSET}) only")
+                   help="the held-out jobs only (10 s runs, seeds + 2000; 120 s null runs, + 3000)")
     a = p.parse_args()
     if a.heldout:
-        simulate(a.cache, HELDOUT_JOBS, seed_offset=HELDOUT_OFFSET)
+        simulate_heldout(a.cache)
     else:
         simulate(a.cache)

@@ -420,10 +420,10 @@ def plot(results: list[dict], examples: dict, path: Path) -> None:
 def bench_coverage(args) -> None:
     """Simulate (resumable caches) and analyse; prints the run times.
 
-    With ``args.heldout`` (a folder) also the held-out seeds of ``coverage_sim.HELDOUT_JOBS``:
+    With ``args.heldout`` (a folder) also the held-out seeds (``coverage_sim.simulate_heldout``):
     their tables alone, then pooled with the cache's.
     """
-    from coverage_sim import HELDOUT_JOBS, HELDOUT_OFFSET, simulate
+    from coverage_sim import simulate, simulate_heldout
 
     cache = Path(getattr(args, "cache", None) or CACHE)
     heldout = getattr(args, "heldout", None)
@@ -436,7 +436,7 @@ def bench_coverage(args) -> None:
         if not getattr(args, "analyse", False):
             simulate(cache, log=log)
             if heldout:
-                simulate(Path(heldout), HELDOUT_JOBS, log=log, seed_offset=HELDOUT_OFFSET)
+                simulate_heldout(Path(heldout), log=log)
         t1 = time.perf_counter()
         variance_time(cache)
         fgn_calibration()

@@ -184,10 +184,13 @@ def variance_time_law(quarters: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @lru_cache(maxsize=256)
 def _quantile(x: float, level: float) -> float:
+    from threadpoolctl import threadpool_limits  # lazy: a run imports this module early
+
     cov = _ou_quarter_covariance(max(x, 1e-3))  # below 1e-3 the law no longer changes
     lam, vec = np.linalg.eigh(cov)
     rng = np.random.default_rng(20210727)
-    y = (rng.standard_normal((LAW_DRAWS, 8)) * np.sqrt(np.clip(lam, 0.0, None))) @ vec.T
+    with threadpool_limits(1, user_api="blas"):  # the same bits whatever the machine's threads
+        y = (rng.standard_normal((LAW_DRAWS, 8)) * np.sqrt(np.clip(lam, 0.0, None))) @ vec.T
     L, var = variance_time_law(y)
     return float(np.quantile(np.abs(L) / np.sqrt(var), level))
 
