@@ -59,7 +59,7 @@ METHODS = ("old", "new", "kernel", "variance-time")
 OLD_BOOT = 200  # resamples of the old method (the runner used 500; percentiles barely move)
 #: What a stored cell analysis was made with: a changed method recomputes it.
 FINGERPRINT = {"memory": MEMORY, "methods": RULE_METHODS, "memory_over_tau": MEMORY_OVER_TAU,
-               "variance-time alone": "critical value at the cell's T / memory"}
+               "variance-time alone": "critical value at the comparison's kept T / memory"}
 
 
 def load(cache: Path, case: str, dur: float) -> dict[int, dict[str, np.ndarray]]:
@@ -147,7 +147,7 @@ def analyse(cache: Path = CACHE, emit=print, figure: Path | None = FIGURE,
                     target = truth[(key, stat)] if case == "switch" else 1.0
                     new = ratio_interval(a, b, stat, memory=MEMORY[stat])["ci"]
                     L = log_ratio(a, b, stat)
-                    q = variance_time_quantile(T, MEMORY[stat])
+                    q = variance_time_quantile(min(a.size, b.size), MEMORY[stat])  # as the rule
                     se = ratio_interval(a, b, stat, memory=None)["se_log"]
                     forced = {"kernel": ratio_interval(a, b, stat, memory=0)["ci"],
                               "variance-time": [math.exp(L - q * se), math.exp(L + q * se)]}
@@ -305,9 +305,11 @@ def studentised(cache: Path = CACHE, emit=print, truth_cache: Path | None = None
             for stat in ("median", "std"):
                 target = math.log(truth[(key, stat)]) if case == "switch" else 0.0
                 err, se = [], {"kernel": [], "variance-time": []}
+                q = []  # the rule's critical value at each comparison's kept frames
                 for run in runs.values():
                     a, b = halves(run, key, T)
                     err.append(log_ratio(a, b, stat) - target)
+                    q.append(variance_time_quantile(min(a.size, b.size), MEMORY[stat]))
                     for m, mem in (("kernel", 0), ("variance-time", None)):
                         se[m].append(ratio_interval(a, b, stat, memory=mem)["se_log"])
                 e = np.abs(np.array(err))
@@ -321,8 +323,7 @@ def studentised(cache: Path = CACHE, emit=print, truth_cache: Path | None = None
                 vt = np.array(se["variance-time"])
                 row["variance-time"]["covered_t3"] = int(np.sum(e <= stats_t.ppf(0.975, 3) * vt))
                 if MEMORY[stat] > T:  # the rule's variance-time cells: before / after 16d
-                    row["variance-time"]["covered"] = int(np.sum(
-                        e <= variance_time_quantile(T, MEMORY[stat]) * vt))
+                    row["variance-time"]["covered"] = int(np.sum(e <= np.array(q) * vt))
                 out.append(row)
                 emit(json.dumps(row))
     return out

@@ -66,11 +66,13 @@ def test_long_memory_null_pair_old_method_is_overconfident_new_one_covers():
 
 
 def test_segments_within_the_memory_need_the_variance_time_method():
-    """AR(1) with memory 100 frames, 500-frame halves: the segment-bounded kernel misses.
+    """AR(1) of correlation time 100 frames, 500-frame halves: the kernel misses.
 
     Its bandwidth and the segment-centred influence series cannot see covariance beyond
     the segment (measured: 0.87 median, 0.79 std); the variance-time extrapolation, which
-    ``memory`` longer than the segment selects, covers (0.96, 0.94).
+    ``memory`` longer than the segment selects, covers (145 and 142 of 150). The memory
+    is given as its critical value's model counts it, 22 correlation times (2200 frames);
+    given as 5 (501 frames) the interval covers only 138 and 137 (docs/statistics.md).
     """
     rng = np.random.default_rng(17)
     kernel, vt = {"median": 0, "std": 0}, {"median": 0, "std": 0}
@@ -78,7 +80,7 @@ def test_segments_within_the_memory_need_the_variance_time_method():
         a, b = ar1_pair(0.99, 500, rng)
         for stat in kernel:
             short = ratio_interval(a, b, stat, memory=500)
-            long = ratio_interval(a, b, stat, memory=501)
+            long = ratio_interval(a, b, stat, memory=2200)
             assert (short["method"], long["method"]) == ("kernel", "variance-time")
             kernel[stat] += short["ci"][0] <= 1 <= short["ci"][1]
             vt[stat] += long["ci"][0] <= 1 <= long["ci"][1]
@@ -227,8 +229,9 @@ def test_variance_time_critical_value_covers_under_its_memory_model(fraction):
     The critical value is the exact law's 95 % point when the memory is 22 correlation
     times of an exponentially correlated series (aoctl.metrics.intervals). Two checks:
     (1) this test's own exact law (discrete AR(1) quarter means, another Monte Carlo
-    seed) with the code's critical value covers 0.95 within 0.006 (Monte Carlo sd
-    0.0005, plus the continuous-time model's discretisation), where Student's t with
+    seed) with the code's critical value covers 0.95 within 0.003 (two independent
+    200 000-draw Monte Carlos, sd 0.0005 each: 3 sd of their difference is 0.0021; the
+    continuous-time model's discretisation is 1e-6), where Student's t with
     3 dof, the method before, gives 0.87 and 0.97: a wrong critical value fails it;
     (2) the code on 1500 AR(1) null pairs of 1024-frame halves covers 0.95 within 3
     binomial sd (0.017) plus 0.01 (block medians, not means); t3 covers 0.87 at 0.05.
@@ -238,7 +241,7 @@ def test_variance_time_critical_value_covers_under_its_memory_model(fraction):
     phi = math.exp(-MEMORY_OVER_TAU / memory)
     cov = ar1_quarter_covariance(phi, T // 4)
     q = variance_time_quantile(T, memory)
-    assert abs(variance_time_coverage_theory(cov, q) - 0.95) <= 0.006
+    assert abs(variance_time_coverage_theory(cov, q) - 0.95) <= 0.003
     assert abs(variance_time_coverage_theory(cov, float(stats_t.ppf(0.975, 3))) - 0.95) > 0.02
     x = 100.0 + ar1_series(2 * T, phi, 1500, np.random.default_rng([16, round(fraction * 100)]))
     hits = 0
@@ -249,3 +252,24 @@ def test_variance_time_critical_value_covers_under_its_memory_model(fraction):
         hits += r["ci"][0] <= 1 <= r["ci"][1]
     sd = math.sqrt(0.95 * 0.05 / x.shape[0])
     assert abs(hits / x.shape[0] - 0.95) <= 3 * sd + 0.01, hits
+
+
+def test_variance_time_critical_value_at_another_level_and_the_documented_points():
+    """The critical value follows ``level``, and its values are docs/statistics.md's.
+
+    At level 0.90 and T = m / 2 this test's own AR(1) law covers 0.90 within 0.003 (two
+    200 000-draw Monte Carlos, sd 0.0007 each at 0.90: 3 sd of the difference 0.003).
+    The documented values (1 s stds and medians, 5 s stds of the bench plan, no finite
+    memory) within 0.01: rounding to 2 decimals plus another LAPACK's eigenvector signs
+    (0.1 %).
+    """
+    T, memory = 1024, 2048
+    cov = ar1_quarter_covariance(math.exp(-22.0 / memory), T // 4)
+    q90 = variance_time_quantile(T, memory, level=0.90)
+    assert q90 < variance_time_quantile(T, memory)
+    assert abs(variance_time_coverage_theory(cov, q90) - 0.90) <= 0.003
+    for T, memory, documented in ((1000, 5971, 3.74), (1000, 2986, 3.09), (5000, 5971, 2.61),
+                                  (100, None, 4.79)):
+        assert variance_time_quantile(T, memory) == pytest.approx(documented, abs=0.01)
+    with pytest.raises(ValueError, match="memory"):
+        variance_time_quantile(T, 0)

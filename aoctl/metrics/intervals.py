@@ -44,10 +44,15 @@ left there, which the plan gives: ``T / m``. The critical value is the 95 % poin
 means of an exponentially correlated (Ornstein-Uhlenbeck) series with correlation time
 ``tau = m / MEMORY_OVER_TAU`` (:func:`variance_time_quantile`; a studentised, bootstrap-t
 critical value from a model whose one time scale is the plan's, Hall 1992;
-Uhlenbeck & Ornstein 1930): 2.36 with no memory left (``T >> m``), 4.79 with all of it
-(``T << m``, or no finite memory). ``dof`` reports the Student-t degrees of freedom with
-that critical value. docs/statistics.md measures the coverage of both methods on the
-simulator's null comparisons and a comparison of known ratio, with held-out seeds.
+Uhlenbeck & Ornstein 1930): 4.79 with all the memory left (``T << m``, or no finite
+memory), 2.56 for the longest segment that gets this method (``T -> m``; the law's limit
+with no memory left, ``T >> m``, is about 2.37). ``dof`` reports the Student-t degrees
+of freedom with that critical value (1.8 to 5.1). The critical value is as good as the
+model: on an AR(1) whose memory is 5 correlation times instead of 22, the interval
+covers 91-92 % (docs/statistics.md). The Monte Carlo is reproducible bit for bit across
+BLAS thread counts and to its own error (about 0.4 %) across LAPACK builds, whose
+eigenvectors' signs may differ. docs/statistics.md measures the coverage of both methods
+on the simulator's null comparisons and a comparison of known ratio, with held-out seeds.
 """
 
 from __future__ import annotations
@@ -189,7 +194,7 @@ def _quantile(x: float, level: float) -> float:
     cov = _ou_quarter_covariance(max(x, 1e-3))  # below 1e-3 the law no longer changes
     lam, vec = np.linalg.eigh(cov)
     rng = np.random.default_rng(20210727)
-    with threadpool_limits(1, user_api="blas"):  # the same bits whatever the machine's threads
+    with threadpool_limits(1, user_api="blas"):  # the same bits whatever the BLAS threads
         y = (rng.standard_normal((LAW_DRAWS, 8)) * np.sqrt(np.clip(lam, 0.0, None))) @ vec.T
     L, var = variance_time_law(y)
     return float(np.quantile(np.abs(L) / np.sqrt(var), level))
@@ -203,6 +208,8 @@ def variance_time_quantile(T: int, memory: int | None, level: float = 0.95) -> f
     ``memory / MEMORY_OVER_TAU`` (Monte Carlo of the method's exact law, fixed seed);
     ``memory=None`` (no finite memory) is the limit ``T / tau -> 0``.
     """
+    if memory is not None and memory <= 0:
+        raise ValueError(f"memory must be a positive number of frames or None, got {memory}")
     x = 0.0 if memory is None else MEMORY_OVER_TAU * T / memory
     return _quantile(float(f"{x:.3g}"), float(level))
 
