@@ -58,7 +58,7 @@ on the simulator's null comparisons and a comparison of known ratio, with held-o
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from functools import lru_cache
 from typing import Any
 
@@ -145,10 +145,17 @@ def variance_time_variance(ref: np.ndarray, seg: np.ndarray, stat: str = "std") 
         logs_l.append(math.log(length))
         logs_d.append(math.log(max(float(np.mean(d**2)) / 2.0, 1e-300)))
         weights.append(d.size)
-    l, d, w = np.array(logs_l), np.array(logs_d), np.array(weights, float)
-    slope = float(np.clip((d[1] - d[0]) / (l[1] - l[0]), -1.0, 0.0))
-    intercept = float(np.sum(w * (d - slope * l)) / w.sum())
-    return 2.0 * math.exp(intercept + slope * math.log(T))
+    return float(_extrapolate(logs_l, logs_d, weights, math.log(T)))
+
+
+def _extrapolate(logs_l: Sequence[float], logs_d: Sequence[Any], weights: Sequence[float],
+                log_T: float) -> Any:
+    """``2 D(T)`` from ``log D`` at two block lengths: the slope clipped to [-1, 0] and the
+    difference-count-weighted intercept (module doc); ``logs_d`` floats or arrays of draws."""
+    (l0, l1), (d0, d1), (w0, w1) = logs_l, logs_d, weights
+    slope = np.clip((d1 - d0) / (l1 - l0), -1.0, 0.0)
+    intercept = (w0 * (d0 - slope * l0) + w1 * (d1 - slope * l1)) / (w0 + w1)
+    return 2.0 * np.exp(intercept + slope * log_T)
 
 
 def _ou_quarter_covariance(x: float) -> np.ndarray:
@@ -179,11 +186,7 @@ def variance_time_law(quarters: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         d = np.diff(b, axis=2).reshape(draws, -1)
         logs_d.append(np.log(np.maximum(np.mean(d**2, axis=1) / 2.0, 1e-300)))
         weights.append(d.shape[1])
-    l0, l1 = math.log(2.0), 0.0  # T/2 and T/4 in quarters
-    slope = np.clip((logs_d[1] - logs_d[0]) / (l1 - l0), -1.0, 0.0)
-    intercept = (weights[0] * (logs_d[0] - slope * l0)
-                 + weights[1] * (logs_d[1] - slope * l1)) / sum(weights)
-    var = 2.0 * np.exp(intercept + slope * math.log(4.0))
+    var = _extrapolate((math.log(2.0), 0.0), logs_d, weights, math.log(4.0))  # in quarters
     return quarters[:, :4].mean(axis=1) - quarters[:, 4:].mean(axis=1), var
 
 
